@@ -1,13 +1,19 @@
 //! The `haptics` host: live control loops between a board (virtual or real) and the
 //! controllers of this workspace.
 //!
-//! Implemented: the MagPen loop on the virtual board ([`magpen`]) and its MCAP recording
-//! ([`record`]). To come (see the crate README): the Omni loop, serial boards, iceoryx2
-//! topics, replay.
+//! The loops: [`omni`] (sensor frame → tracking → application → force law → coils) and
+//! [`magpen`] (pen → Kalman → MPCC → stage). Both reach a board through [`board::Link`]
+//! (the virtual board in this process, or a recording: [`replay`]) and [`connect`] (the
+//! handshake); they record to MCAP ([`record`]).
 #![cfg_attr(
     not(test),
     deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
 
+pub mod board;
+pub mod connect;
 pub mod magpen;
+pub mod omni;
 pub mod record;
+pub mod replay;
+pub mod stats;

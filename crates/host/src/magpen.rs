@@ -25,7 +25,7 @@ use nalgebra::Vector2;
 use protocol::device::Fault;
 use sim::{Digitizer, Hand, Pacer, PenSample, UserProfile, VirtualMagPen};
 
-use crate::record::{RecordError, Recorder};
+use crate::record::{MagPenRecorder, RecordError};
 
 /// The loop's period: the digitizer's 500 Hz. The controller plans every `dt` (10 ms) and
 /// the set-points in between slide along the plan ([`Controller::interpolate`]).
@@ -175,12 +175,12 @@ impl LoopStats {
 /// Writes to the recording if there is one; the first error stops the recording (the live
 /// loop goes on) and is kept for the summary.
 fn record(
-    recorder: &mut Option<Recorder>,
+    recorder: &mut Option<MagPenRecorder>,
     stats: &mut LoopStats,
-    write: impl FnOnce(&mut Recorder) -> Result<(), RecordError>,
+    write: impl FnOnce(&mut MagPenRecorder) -> Result<(), RecordError>,
 ) {
     if let Some(r) = recorder.as_mut() {
-        stats.recorded = r.messages;
+        stats.recorded = r.messages();
         if let Err(e) = write(r) {
             stats.record_error = Some(e.to_string());
             *recorder = None;
@@ -231,7 +231,7 @@ pub fn run_sim(
     let intended: Vec<[f64; 2]> = reference.iter().map(|p| [p.x, p.y]).collect();
 
     let mut recorder = match &options.record {
-        Some(file) => Some(Recorder::create_magpen(file).map_err(HostError::Record)?),
+        Some(file) => Some(MagPenRecorder::create(file).map_err(HostError::Record)?),
         None => None,
     };
     let mut stats = LoopStats::default();
@@ -420,7 +420,7 @@ pub fn run_sim(
     stats.wall_s = wall0.elapsed().as_secs_f64();
     stats.live_s = live.as_secs_f64();
     if let Some(r) = recorder.take() {
-        stats.recorded = r.messages;
+        stats.recorded = r.messages();
         if let Err(e) = r.finish() {
             stats.record_error.get_or_insert(e.to_string());
         }

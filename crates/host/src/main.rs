@@ -23,6 +23,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Omni: sensor frame → tracking → application → force law → thermal limiter → coils.
+    Omni(host::omni::cli::OmniArgs),
     /// MagPen: pen samples → Kalman → MPCC (or a baseline) → stage and electromagnet.
     Magpen {
         /// The board: `sim` (the virtual MagPen with a simulated user, in real time).
@@ -83,6 +85,18 @@ fn load_path(
 
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
+        Command::Omni(args) => {
+            let stop = Arc::new(AtomicBool::new(false));
+            let flag = Arc::clone(&stop);
+            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
+                .map_err(|e| format!("cannot install the Ctrl-C handler: {e}"))?;
+            let outcome = host::omni::cli::run_cli(&args, &stop);
+            if let Some(summary) = outcome.summary {
+                let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
+                println!("{text}");
+            }
+            outcome.error.map_or(Ok(()), Err)
+        }
         Command::Magpen {
             device,
             path,

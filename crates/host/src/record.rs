@@ -1,9 +1,10 @@
 //! MCAP recording (`--record FILE.mcap`): every stage of the live loop as JSON messages with
 //! JSON-schema channels that Foxglove understands.
 //!
-//! Positions are `foxglove.PoseInFrame` in the frame `magpen` (the stage's home frame, z = 0 the
-//! drawing plane, metres), so the pen, the magnet and the set-point show in a 3D panel; the
-//! command and the loop status are plain objects for plots. Chunks are zstd-compressed and
+//! [`Recorder`] is the file: schemas, channels, chunking. Each loop declares its own channels
+//! on it ([`MagPenRecorder`] here, `omni::sinks::OmniRecorder` for the Omni). Positions are
+//! `foxglove.PoseInFrame` (metres) so they show in a 3D panel; commands and the loop status
+//! are plain objects for plots. Chunks are zstd-compressed and
 //! closed every [`FLUSH_EVERY`], so a recording cut by a crash or `SIGKILL` is readable up to
 //! the last closed chunk (read it with `IgnoreEndMagic`).
 
@@ -53,20 +54,10 @@ impl From<mcap::McapError> for RecordError {
     }
 }
 
-/// The channels of a MagPen recording.
-#[derive(Clone, Copy, Debug)]
-struct Channels {
-    pen: u16,
-    magnet: u16,
-    setpoint: u16,
-    command: u16,
-    status: u16,
-}
-
 /// An open recording.
 pub struct Recorder {
     writer: Writer<BufWriter<File>>,
-    channels: Channels,
+    schemas: BTreeMap<String, u16>,
     sequence: u32,
     epoch_ns: u64,
     start: Instant,
@@ -75,57 +66,54 @@ pub struct Recorder {
     pub messages: u64,
 }
 
-fn stamp(ns: u64) -> serde_json::Value {
+/// A Foxglove `time` object.
+pub fn stamp(ns: u64) -> serde_json::Value {
     json!({ "sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000 })
 }
 
-fn pose(ns: u64, p: Vector2<f64>) -> serde_json::Value {
+/// A `foxglove.PoseInFrame` at `position` (m) in `frame`, oriented by the unit quaternion
+/// `orientation` (x, y, z, w).
+pub fn pose_in_frame(
+    ns: u64,
+    frame: &str,
+    position: [f64; 3],
+    orientation: [f64; 4],
+) -> serde_json::Value {
     json!({
         "timestamp": stamp(ns),
-        "frame_id": "magpen",
+        "frame_id": frame,
         "pose": {
-            "position": { "x": p.x, "y": p.y, "z": 0.0 },
-            "orientation": { "x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0 },
+            "position": { "x": position[0], "y": position[1], "z": position[2] },
+            "orientation": {
+                "x": orientation[0], "y": orientation[1], "z": orientation[2], "w": orientation[3],
+            },
         },
     })
 }
 
+fn pose(ns: u64, p: Vector2<f64>) -> serde_json::Value {
+    pose_in_frame(ns, "magpen", [p.x, p.y, 0.0], [0.0, 0.0, 0.0, 1.0])
+}
+
+/// The `foxglove.PoseInFrame` JSON schema.
+pub const POSE_SCHEMA: (&str, &str) = ("foxglove.PoseInFrame", POSE_IN_FRAME_SCHEMA);
+
 impl Recorder {
-    /// Creates `path` with the MagPen channels.
-    pub fn create_magpen(path: &std::path::Path) -> Result<Self, RecordError> {
+    /// Creates `path`, an empty recording (zstd chunks).
+    pub fn create(path: &std::path::Path) -> Result<Self, RecordError> {
         let file = File::create(path).map_err(RecordError::Io)?;
-        let mut writer = WriteOptions::new()
+        let writer = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .profile("")
             .library("haptics")
             .create(BufWriter::new(file))?;
-        let pose_schema = writer.add_schema(
-            "foxglove.PoseInFrame",
-            "jsonschema",
-            POSE_IN_FRAME_SCHEMA.as_bytes(),
-        )?;
-        let command_schema = writer.add_schema(
-            "haptics.MagPenCommand",
-            "jsonschema",
-            COMMAND_SCHEMA.as_bytes(),
-        )?;
-        let status_schema =
-            writer.add_schema("haptics.LoopStatus", "jsonschema", STATUS_SCHEMA.as_bytes())?;
-        let none = BTreeMap::new();
-        let channels = Channels {
-            pen: writer.add_channel(pose_schema, "/magpen/pen", "json", &none)?,
-            magnet: writer.add_channel(pose_schema, "/magpen/magnet", "json", &none)?,
-            setpoint: writer.add_channel(pose_schema, "/magpen/setpoint", "json", &none)?,
-            command: writer.add_channel(command_schema, "/magpen/command", "json", &none)?,
-            status: writer.add_channel(status_schema, "/magpen/status", "json", &none)?,
-        };
         let epoch_ns = SystemTime::now()
             .duration_since(UNIX_EPOCH)
             .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX));
         let now = Instant::now();
         Ok(Self {
             writer,
-            channels,
+            schemas: BTreeMap::new(),
             sequence: 0,
             epoch_ns,
             start: now,
@@ -140,7 +128,26 @@ impl Recorder {
             .saturating_add(u64::try_from(self.start.elapsed().as_nanos()).unwrap_or(u64::MAX))
     }
 
-    fn write(
+    /// Declares a JSON channel on `topic` with the JSON schema `(name, schema)` (each schema
+    /// is stored once).
+    pub fn channel(&mut self, topic: &str, schema: (&str, &str)) -> Result<u16, RecordError> {
+        let id = match self.schemas.get(schema.0) {
+            Some(&id) => id,
+            None => {
+                let id = self
+                    .writer
+                    .add_schema(schema.0, "jsonschema", schema.1.as_bytes())?;
+                self.schemas.insert(schema.0.to_string(), id);
+                id
+            }
+        };
+        Ok(self
+            .writer
+            .add_channel(id, topic, "json", &BTreeMap::new())?)
+    }
+
+    /// Writes one message on `channel` at `ns` (log and publish time).
+    pub fn write(
         &mut self,
         channel: u16,
         ns: u64,
@@ -165,19 +172,69 @@ impl Recorder {
         Ok(())
     }
 
+    /// Closes the file (summary and footer).
+    pub fn finish(mut self) -> Result<(), RecordError> {
+        self.writer.finish()?;
+        Ok(())
+    }
+}
+
+/// The channels of a MagPen recording.
+#[derive(Clone, Copy, Debug)]
+struct Channels {
+    pen: u16,
+    magnet: u16,
+    setpoint: u16,
+    command: u16,
+    status: u16,
+}
+
+/// A MagPen recording: `/magpen/{pen,magnet,setpoint,command,status}`.
+pub struct MagPenRecorder {
+    /// The file.
+    pub file: Recorder,
+    channels: Channels,
+}
+
+impl MagPenRecorder {
+    /// Creates `path` with the MagPen channels.
+    pub fn create(path: &std::path::Path) -> Result<Self, RecordError> {
+        let mut file = Recorder::create(path)?;
+        let command = ("haptics.MagPenCommand", COMMAND_SCHEMA);
+        let status = ("haptics.LoopStatus", STATUS_SCHEMA);
+        let channels = Channels {
+            pen: file.channel("/magpen/pen", POSE_SCHEMA)?,
+            magnet: file.channel("/magpen/magnet", POSE_SCHEMA)?,
+            setpoint: file.channel("/magpen/setpoint", POSE_SCHEMA)?,
+            command: file.channel("/magpen/command", command)?,
+            status: file.channel("/magpen/status", status)?,
+        };
+        Ok(Self { file, channels })
+    }
+
+    /// Wall-clock time now (ns since the Unix epoch).
+    pub fn now_ns(&self) -> u64 {
+        self.file.now_ns()
+    }
+
+    /// Messages written.
+    pub fn messages(&self) -> u64 {
+        self.file.messages
+    }
+
     /// A pen sample (true sensor time mapped to wall time by the caller).
     pub fn pen(&mut self, ns: u64, p: Vector2<f64>) -> Result<(), RecordError> {
-        self.write(self.channels.pen, ns, &pose(ns, p))
+        self.file.write(self.channels.pen, ns, &pose(ns, p))
     }
 
     /// The magnet as the board reported it.
     pub fn magnet(&mut self, ns: u64, p: Vector2<f64>) -> Result<(), RecordError> {
-        self.write(self.channels.magnet, ns, &pose(ns, p))
+        self.file.write(self.channels.magnet, ns, &pose(ns, p))
     }
 
     /// The set-point `s(θ)` the guidance pulls towards.
     pub fn setpoint(&mut self, ns: u64, p: Vector2<f64>) -> Result<(), RecordError> {
-        self.write(self.channels.setpoint, ns, &pose(ns, p))
+        self.file.write(self.channels.setpoint, ns, &pose(ns, p))
     }
 
     /// A command sent.
@@ -196,7 +253,7 @@ impl Recorder {
             "planned": planned,
             "compute_ms": compute_ms,
         });
-        self.write(self.channels.command, ns, &m)
+        self.file.write(self.channels.command, ns, &m)
     }
 
     /// The loop figures.
@@ -205,12 +262,11 @@ impl Recorder {
         if let Some(o) = m.as_object_mut() {
             o.insert("timestamp".into(), stamp(ns));
         }
-        self.write(self.channels.status, ns, &m)
+        self.file.write(self.channels.status, ns, &m)
     }
 
-    /// Closes the file (summary and footer).
-    pub fn finish(mut self) -> Result<(), RecordError> {
-        self.writer.finish()?;
-        Ok(())
+    /// Closes the file.
+    pub fn finish(self) -> Result<(), RecordError> {
+        self.file.finish()
     }
 }

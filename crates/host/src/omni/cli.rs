@@ -1,0 +1,285 @@
+//! The `haptics omni` command line: flags → [`OmniOptions`], a device, sinks, the loop.
+
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+
+use clap::Args;
+
+use super::{
+    App, AppKind, Bump, ForceMapSettings, Hooks, OmniOptions, OmniRecorder, OmniStats, PoseLog,
+    Sink, device_model, run, virtual_omni,
+};
+use crate::board::SimLink;
+use crate::replay::{Pace, ReplayLink, read_omni_frames};
+
+/// `haptics omni` flags.
+#[derive(Args, Debug, Clone)]
+pub struct OmniArgs {
+    /// The board: `sim` (the virtual Omni-v2 with a simulated user, in real time), a serial
+    /// port (`/dev/ttyACM0`), or `replay:FILE.mcap` (the frames of a recording).
+    #[arg(long, default_value = "sim")]
+    pub device: String,
+    /// none | force-map | surface | drag | external.
+    #[arg(long, default_value = "force-map")]
+    pub app: AppKind,
+    /// A force-map centre on the sphere, `POLAR_DEG,AZIMUTH_DEG[,PEAK_MOMENT_AM2]` (negative
+    /// moment: a valley); repeat for several. Default: one dome on the north pole.
+    #[arg(long = "centre", value_name = "POLAR,AZIMUTH[,M]")]
+    pub centres: Vec<Bump>,
+    /// Angle where a map's radial force first vanishes (degrees).
+    #[arg(long, default_value_t = 18.0)]
+    pub theta1: f64,
+    /// Cut-off angle of a map (degrees).
+    #[arg(long, default_value_t = 54.0)]
+    pub theta2: f64,
+    /// No force beyond this distance from the sphere's centre (m).
+    #[arg(long, default_value_t = 0.1)]
+    pub max_distance: f64,
+    /// `drag`: viscous damping (N·s/m).
+    #[arg(long, default_value_t = 2.0)]
+    pub damping: f64,
+    /// Largest force any application may ask for (N).
+    #[arg(long, default_value_t = 0.5)]
+    pub max_force: f64,
+    /// Per-coil current limit (A, at most the board's 15 A).
+    #[arg(long, default_value_t = 10.0)]
+    pub current_limit: f64,
+    /// Largest change of a coil current between two frames (A): keeps the coil field a
+    /// magnetometer saw close to the one the tracker subtracts.
+    #[arg(long, default_value_t = 0.1)]
+    pub slew: f64,
+    /// The tracker's device model (omni-track DEVICE.json, e.g. from `haptics calibrate`).
+    /// Default: the virtual board's own model with `--device sim`, the Omni-v2 design
+    /// otherwise.
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+    /// `--device replay:…`: `recorded` (the recording's pace) or `max` (every frame, as fast
+    /// as the loop goes).
+    #[arg(long, default_value = "recorded", value_parser = ["recorded", "max"])]
+    pub replay_pace: String,
+    /// The simulated user's seed (`--device sim`).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Stop after this many seconds (default: run until Ctrl-C).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Seconds between status lines on stderr (0: none).
+    #[arg(long, default_value_t = 1.0)]
+    pub status_every: f64,
+    /// Record every stage to this MCAP file (opens in Foxglove).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Write one row per frame (pose, force, currents, latency) to this CSV file.
+    #[arg(long)]
+    pub poses: Option<PathBuf>,
+}
+
+impl OmniArgs {
+    /// The application its flags describe.
+    pub fn app(&self) -> Result<App, String> {
+        let mut maps = if self.app == AppKind::Surface {
+            ForceMapSettings::terrain()
+        } else {
+            ForceMapSettings::thesis_example()
+        };
+        if self.app != AppKind::Surface {
+            if !(self.theta1 > 0.0 && self.theta1 <= 180.0) {
+                return Err(format!(
+                    "--theta1 {}: must be in (0, 180] degrees",
+                    self.theta1
+                ));
+            }
+            if !(self.theta2 > 0.0 && self.theta2 <= 180.0) {
+                return Err(format!(
+                    "--theta2 {}: must be in (0, 180] degrees",
+                    self.theta2
+                ));
+            }
+            maps.theta1 = self.theta1.to_radians();
+            maps.theta2 = self.theta2.to_radians();
+        }
+        if !self.centres.is_empty() {
+            maps.bumps.clone_from(&self.centres);
+        }
+        if !(self.max_distance.is_finite() && self.max_distance > 0.0) {
+            return Err(format!(
+                "--max-distance {}: must be > 0 m",
+                self.max_distance
+            ));
+        }
+        maps.max_distance = self.max_distance;
+        App::new(self.app, &maps, self.damping)
+    }
+
+    fn options(&self) -> Result<OmniOptions, String> {
+        if let Some(d) = self.duration.filter(|d| !(d.is_finite() && *d > 0.0)) {
+            return Err(format!(
+                "--duration {d}: must be a positive number of seconds"
+            ));
+        }
+        if !(self.max_force.is_finite() && self.max_force >= 0.0) {
+            return Err(format!("--max-force {}: must be ≥ 0 N", self.max_force));
+        }
+        if !(self.current_limit.is_finite()
+            && self.current_limit > 0.0
+            && self.current_limit <= 15.0)
+        {
+            return Err(format!(
+                "--current-limit {}: must be in (0, 15] A",
+                self.current_limit
+            ));
+        }
+        if !(self.status_every.is_finite() && self.status_every >= 0.0) {
+            return Err(format!(
+                "--status-every {}: must be ≥ 0 s",
+                self.status_every
+            ));
+        }
+        if !(self.slew.is_finite() && self.slew > 0.0) {
+            return Err(format!("--slew {}: must be > 0 A per frame", self.slew));
+        }
+        Ok(OmniOptions {
+            slew_per_frame: self.slew,
+            app: self.app()?,
+            max_force: self.max_force,
+            current_limit: self.current_limit,
+            duration: self.duration,
+            status_every: (self.status_every > 0.0).then_some(self.status_every),
+        })
+    }
+}
+
+/// The outcome for `main`: the summary (if the loop ran) and the error (if any).
+pub struct Outcome {
+    /// The exit summary as JSON.
+    pub summary: Option<serde_json::Value>,
+    /// Why the run failed.
+    pub error: Option<String>,
+}
+
+fn summary(stats: &OmniStats, errors: &[String], recorded: Option<u64>) -> serde_json::Value {
+    let mut j = stats.to_json();
+    if let Some(o) = j.as_object_mut() {
+        o.insert("output_errors".into(), errors.into());
+        if let Some(n) = recorded {
+            o.insert("recorded_messages".into(), n.into());
+        }
+    }
+    j
+}
+
+/// Runs `haptics omni`.
+pub fn run_cli(args: &OmniArgs, stop: &AtomicBool) -> Outcome {
+    let fail = |e: String| Outcome {
+        summary: None,
+        error: Some(e),
+    };
+    let options = match args.options() {
+        Ok(o) => o,
+        Err(e) => return fail(e),
+    };
+    if args.app == AppKind::External {
+        return fail(
+            "--app external: force intents over IPC are not available in this build".into(),
+        );
+    }
+    let model = match &args.calibration {
+        Some(path) => match std::fs::read_to_string(path)
+            .map_err(|e| e.to_string())
+            .and_then(|t| omni_track::io::parse_device(&t).map_err(|e| e.to_string()))
+        {
+            Ok(d) => d,
+            Err(e) => return fail(format!("--calibration {}: {e}", path.display())),
+        },
+        None => match device_model(&sim::OmniSimConfig::omni_v2()) {
+            Ok(d) => d,
+            Err(e) => return fail(e),
+        },
+    };
+    let mut poses = match &args.poses {
+        Some(p) => match PoseLog::create(p) {
+            Ok(l) => Some(l),
+            Err(e) => return fail(format!("--poses {}: {e}", p.display())),
+        },
+        None => None,
+    };
+    let mut recorder = match &args.record {
+        Some(p) => match OmniRecorder::create(p) {
+            Ok(r) => Some(r),
+            Err(e) => return fail(format!("--record {}: {e}", p.display())),
+        },
+        None => None,
+    };
+    let errors;
+    let result = {
+        let mut sinks: Vec<&mut dyn Sink> = Vec::new();
+        if let Some(p) = poses.as_mut() {
+            sinks.push(p);
+        }
+        if let Some(r) = recorder.as_mut() {
+            sinks.push(r);
+        }
+        let status: Box<dyn FnMut(&str)> = Box::new(|line: &str| eprintln!("{line}"));
+        if args.device == "sim" {
+            let board = match virtual_omni(args.seed) {
+                Ok(b) => b,
+                Err(e) => return fail(e),
+            };
+            let mut link = SimLink::new(board);
+            let mut hooks = Hooks {
+                truth: Some(Box::new(|l: &mut SimLink<sim::VirtualOmni>| {
+                    Some(l.device_mut().truth().tool.0)
+                })),
+                intent: None,
+                sinks,
+                status: Some(status),
+            };
+            let r = run(&mut link, model, &options, stop, &mut hooks);
+            errors = hooks
+                .sinks
+                .iter()
+                .filter_map(|s| s.error())
+                .collect::<Vec<_>>();
+            r
+        } else if let Some(file) = args.device.strip_prefix("replay:") {
+            let frames = match read_omni_frames(std::path::Path::new(file)) {
+                Ok(f) => f,
+                Err(e) => return fail(format!("--device {}: {e}", args.device)),
+            };
+            let pace = if args.replay_pace == "max" {
+                Pace::Max
+            } else {
+                Pace::Recorded
+            };
+            let mut link = ReplayLink::new(args.device.clone(), frames, pace);
+            let mut hooks = Hooks {
+                sinks,
+                status: Some(status),
+                ..Hooks::default()
+            };
+            let r = run(&mut link, model, &options, stop, &mut hooks);
+            errors = hooks
+                .sinks
+                .iter()
+                .filter_map(|s| s.error())
+                .collect::<Vec<_>>();
+            r
+        } else {
+            return fail(format!(
+                "--device {}: serial boards are not supported by this build yet",
+                args.device
+            ));
+        }
+    };
+    let recorded = recorder.as_ref().map(|r| r.messages);
+    match result {
+        Ok(stats) => Outcome {
+            summary: Some(summary(&stats, &errors, recorded)),
+            error: None,
+        },
+        Err(e) => Outcome {
+            summary: e.stats().map(|s| summary(s, &errors, recorded)),
+            error: Some(e.to_string()),
+        },
+    }
+}

@@ -1,0 +1,879 @@
+//! `haptics omni`: the live Omni loop.
+//!
+//! Every sensor frame (1 kHz):
+//!
+//! ```text
+//! frame → calibration (counts → T, per-sensor coil maps) → omni-track → application intent
+//!       → force law (F → I) → thermal limiter → SetCoilCurrents
+//! ```
+//!
+//! The loop is driven by the board's frames, over any [`Link`]: the virtual Omni in this
+//! process ([`crate::board::SimLink`], held to the wall clock) or a serial port. It measures the
+//! latency from a frame's bytes arriving to its command leaving and counts deadline misses (a
+//! frame answered later than one frame period, or frames the board numbered but that never
+//! arrived). On exit — `--duration`, Ctrl-C, a fault, the board going away — zero currents are
+//! commanded first.
+
+pub mod app;
+pub mod cli;
+mod sinks;
+
+use std::fmt;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use magnetics::coil::{CoilParams, ResistanceEstimator, ThermalGuard};
+use magnetics::dipole;
+use magnetics::sphere::{CoilCalibration, ForceLaw, ForceStatus};
+use nalgebra::{Matrix3, Vector3};
+use omni_track::{Device, Sensor, Status as TrackStatus, Tracker, TrackerConfig};
+use protocol::device::{DeviceKind, Fault, OmniFrame};
+use protocol::host::CoilCurrents;
+use protocol::{
+    Config, DeviceConfig, DeviceMessage, HostMessage, MagDataRate, MagRange, OmniConfig,
+    StreamDecoder,
+};
+use sim::{OmniHand, OmniHandConfig, OmniSimConfig, VirtualOmni};
+
+pub use app::{App, AppKind, Bump, ForceMapSettings, ToolState};
+pub use sinks::{OmniRecorder, POSE_LOG_HEADER, PoseLog, Sink};
+
+use crate::board::{Link, LinkError};
+use crate::connect::ConnectError;
+use crate::stats::Histogram;
+
+/// The sensor frame period the loop is built for (the LIS3MDL's fastest rate, 1 kHz).
+pub const FRAME_PERIOD: Duration = Duration::from_millis(1);
+/// No frame for this long and the board counts as gone.
+pub const DEVICE_TIMEOUT: Duration = Duration::from_millis(200);
+/// The board's watchdog: it cuts the coils when no command came for this long, so no command
+/// is ever held longer — the thermal limiter plans every command for this hold time.
+pub const WATCHDOG: Duration = Duration::from_millis(50);
+
+/// What to run.
+#[derive(Clone, Debug)]
+pub struct OmniOptions {
+    /// The application.
+    pub app: App,
+    /// Largest force any application may ask for (N).
+    pub max_force: f64,
+    /// Per-coil current limit (A), also configured on the board.
+    pub current_limit: f64,
+    /// Largest change of any coil current from one command to the next (A): see
+    /// [`slew`].
+    pub slew_per_frame: f64,
+    /// Stop after this long (s); `None` runs until Ctrl-C.
+    pub duration: Option<f64>,
+    /// Print a status line this often (s); `None` prints none.
+    pub status_every: Option<f64>,
+}
+
+/// Why the loop could not run or stopped early.
+#[derive(Debug)]
+pub enum OmniError {
+    /// The handshake failed.
+    Connect(ConnectError),
+    /// The board did not accept the configuration.
+    Configure(String),
+    /// The tracker's device model is unusable.
+    Model(String),
+    /// The board went away mid-run; zero currents were commanded (if the link still took
+    /// bytes) and the figures so far are attached.
+    Lost(LinkError, Box<OmniStats>),
+    /// The board latched a fault other than a watchdog trip; the run ended in the safe state.
+    Fault(String, Box<OmniStats>),
+}
+
+impl fmt::Display for OmniError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Connect(e) => write!(f, "{e}"),
+            Self::Configure(e) => write!(f, "configuring the Omni: {e}"),
+            Self::Model(e) => write!(f, "device model: {e}"),
+            Self::Lost(e, _) => write!(f, "{e}; the coils were commanded off"),
+            Self::Fault(report, _) => write!(
+                f,
+                "the board reported a fault, stopped in the safe state: {report}"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for OmniError {}
+
+impl OmniError {
+    /// The figures of the run so far, when it got that far.
+    pub fn stats(&self) -> Option<&OmniStats> {
+        match self {
+            Self::Lost(_, s) | Self::Fault(_, s) => Some(s),
+            _ => None,
+        }
+    }
+}
+
+/// Loop figures, in the status line and the exit summary.
+#[derive(Clone, Debug)]
+pub struct OmniStats {
+    /// Wall time since the board was configured (s).
+    pub wall_s: f64,
+    /// Sensor frames received.
+    pub frames: u64,
+    /// Frames the board numbered that never arrived (sequence gaps).
+    pub frames_missed: u64,
+    /// Corrupted frames skipped.
+    pub bad_frames: u64,
+    /// Coil commands sent.
+    pub commands: u64,
+    /// Frame bytes in → command bytes out (s).
+    pub latency: Histogram,
+    /// Frames answered later than one frame period after they arrived, plus missed frames.
+    pub deadline_misses: u64,
+    /// Frames per tracker status: tracking, acquired, coasting, lost.
+    pub tracked: [u64; 4],
+    /// Commands per force-law outcome: reached, current-limited, unreachable, thermally
+    /// limited, zero (no pose or no intent).
+    pub force_status: [u64; 5],
+    /// Tracking error against the virtual board's ground truth (m), when known.
+    pub tracking_error: Option<Histogram>,
+    /// Modelled coil temperatures now (°C), from the measured resistance.
+    pub coil_temperature_c: [f64; 3],
+    /// Fault reports from the board.
+    pub faults: u64,
+    /// Of which watchdog trips (this host was late), cleared and survived.
+    pub watchdog_trips: u64,
+    /// The last fault report (`Debug` form).
+    pub last_fault: Option<String>,
+    /// True once zero currents were commanded on the way out.
+    pub safe_state_commanded: bool,
+    /// The last pose (m), if any.
+    pub last_position: Option<Vector3<f64>>,
+}
+
+impl Default for OmniStats {
+    fn default() -> Self {
+        Self {
+            wall_s: 0.0,
+            frames: 0,
+            frames_missed: 0,
+            bad_frames: 0,
+            commands: 0,
+            latency: Histogram::new(1e-6, 0.1),
+            deadline_misses: 0,
+            tracked: [0; 4],
+            force_status: [0; 5],
+            tracking_error: None,
+            coil_temperature_c: [0.0; 3],
+            faults: 0,
+            watchdog_trips: 0,
+            last_fault: None,
+            safe_state_commanded: false,
+            last_position: None,
+        }
+    }
+}
+
+const TRACK_NAMES: [&str; 4] = ["tracking", "acquired", "coasting", "lost"];
+const FORCE_NAMES: [&str; 5] = [
+    "reached",
+    "current_limited",
+    "unreachable",
+    "thermal_limited",
+    "zero",
+];
+
+fn track_index(s: TrackStatus) -> usize {
+    match s {
+        TrackStatus::Tracking => 0,
+        TrackStatus::Acquired => 1,
+        TrackStatus::Coasting => 2,
+        TrackStatus::Lost => 3,
+    }
+}
+
+impl OmniStats {
+    /// Frames per second of wall time.
+    pub fn frame_rate_hz(&self) -> f64 {
+        if self.wall_s > 0.0 {
+            self.frames as f64 / self.wall_s
+        } else {
+            0.0
+        }
+    }
+
+    /// One status line.
+    pub fn status_line(&self) -> String {
+        let pose = self.last_position.map_or("lost".to_string(), |p| {
+            format!(
+                "({:6.1}, {:6.1}, {:6.1}) mm",
+                p.x * 1e3,
+                p.y * 1e3,
+                p.z * 1e3
+            )
+        });
+        let t = self.coil_temperature_c;
+        format!(
+            "omni {:7.1} s  {:6.1} Hz  latency p50 {:5.0} µs p99 {:5.0} µs  misses {}  tool {}  coils {:.1}/{:.1}/{:.1} °C",
+            self.wall_s,
+            self.frame_rate_hz(),
+            self.latency.percentile(50.0) * 1e6,
+            self.latency.percentile(99.0) * 1e6,
+            self.deadline_misses,
+            pose,
+            t[0],
+            t[1],
+            t[2],
+        )
+    }
+
+    /// The exit summary.
+    pub fn to_json(&self) -> serde_json::Value {
+        let mut tracked = serde_json::Map::new();
+        for (name, n) in TRACK_NAMES.iter().zip(self.tracked) {
+            tracked.insert((*name).into(), n.into());
+        }
+        let mut force = serde_json::Map::new();
+        for (name, n) in FORCE_NAMES.iter().zip(self.force_status) {
+            force.insert((*name).into(), n.into());
+        }
+        let mut j = serde_json::json!({
+            "wall_s": self.wall_s,
+            "frames": self.frames,
+            "frame_rate_hz": self.frame_rate_hz(),
+            "frames_missed": self.frames_missed,
+            "bad_frames": self.bad_frames,
+            "commands": self.commands,
+            "latency_us_median": self.latency.percentile(50.0) * 1e6,
+            "latency_us_p99": self.latency.percentile(99.0) * 1e6,
+            "latency_us_max": self.latency.max() * 1e6,
+            "deadline_misses": self.deadline_misses,
+            "tracker": tracked,
+            "force_law": force,
+            "coil_temperature_c": self.coil_temperature_c,
+            "faults": self.faults,
+            "watchdog_trips": self.watchdog_trips,
+            "last_fault": self.last_fault,
+            "safe_state_commanded": self.safe_state_commanded,
+        });
+        if let (Some(e), Some(o)) = (&self.tracking_error, j.as_object_mut()) {
+            o.insert(
+                "tracking_error_mm_median".into(),
+                (e.percentile(50.0) * 1e3).into(),
+            );
+            o.insert(
+                "tracking_error_mm_p95".into(),
+                (e.percentile(95.0) * 1e3).into(),
+            );
+            o.insert("tracking_error_mm_max".into(), (e.max() * 1e3).into());
+        }
+        j
+    }
+}
+
+/// What the loop computed for one frame: what the sinks record and publish.
+#[derive(Clone, Copy, Debug)]
+pub struct FrameOutcome {
+    /// The frame as received.
+    pub frame: OmniFrame,
+    /// Readings (T, sensor frames).
+    pub field: [Vector3<f64>; protocol::MAGNETOMETER_COUNT],
+    /// Wall time the frame arrived (ns since the loop started).
+    pub received_ns: u64,
+    /// Tracker output.
+    pub status: TrackStatus,
+    /// Tracked position and axis (m, unit), `None` when lost.
+    pub pose: Option<(Vector3<f64>, Vector3<f64>)>,
+    /// Filtered velocity (m/s).
+    pub velocity: Vector3<f64>,
+    /// Solver iterations and χ²/dof.
+    pub iterations: usize,
+    /// Consistency of the fit.
+    pub chi2_dof: f64,
+    /// Whether this frame was answered with a command (only the newest of a batch of frames
+    /// that arrived together is; the others carry the previous command).
+    pub answered: bool,
+    /// Force the application asked for (N, after the cap).
+    pub force_requested: Vector3<f64>,
+    /// Force the command produces by the model (N).
+    pub force_commanded: Vector3<f64>,
+    /// Coil currents commanded (A).
+    pub currents: [f64; 3],
+    /// Index into the force-law outcomes (see [`OmniStats::force_status`]).
+    pub force_status: usize,
+    /// Command sequence number.
+    pub command_seq: u32,
+    /// Frame bytes in → command out (ns).
+    pub latency_ns: u64,
+}
+
+/// The simulated user's hand: sweeps the tool over the sphere's surface (5 mm above the
+/// 50 mm contact shell), polar angle 5–45°, once round in 11 s, with a seeded phase.
+pub fn user_hand(seed: u64) -> OmniHand {
+    let phase = (seed % 1000) as f64 * 0.37;
+    OmniHand::new(OmniHandConfig::default(), move |t_us| {
+        let t = t_us as f64 * 1e-6;
+        let polar = (25.0 + 20.0 * (std::f64::consts::TAU * t / 7.0 + phase).sin()).to_radians();
+        let azimuth = std::f64::consts::TAU * t / 11.0 + phase;
+        0.055
+            * Vector3::new(
+                polar.sin() * azimuth.cos(),
+                polar.sin() * azimuth.sin(),
+                polar.cos(),
+            )
+    })
+}
+
+/// The virtual Omni-v2 that `--device sim` drives: the firmware on the simulated parts, with
+/// the simulated user's hand holding the tool.
+pub fn virtual_omni(seed: u64) -> Result<VirtualOmni, String> {
+    let mut config = OmniSimConfig::omni_v2();
+    config.seed = seed;
+    let mut board = VirtualOmni::new(config).map_err(|e| format!("virtual Omni: {e:?}"))?;
+    board.attach_hand(user_hand(seed));
+    Ok(board)
+}
+
+/// The tracker's model of an Omni built as `config` says: sensor positions, coil maps from
+/// the core's dipole (`G_i = ∂B/∂m(s_i) · C`), the background field, the tool's moment. For
+/// the virtual board this is its exact calibration; for a real Omni-v2 (`OmniSimConfig::
+/// omni_v2()`) it is the design, to be replaced by `haptics calibrate`'s file.
+pub fn device_model(config: &OmniSimConfig) -> Result<Device<f64>, String> {
+    let sensors: Vec<Sensor<f64>> = config
+        .sensors
+        .iter()
+        .map(|&position| {
+            let mut s = Sensor::at(position);
+            s.coil_map = dipole::field_jacobian_moment(&position) * config.calibration;
+            s.background = config.earth;
+            s.noise = config.sensor_noise;
+            s
+        })
+        .collect();
+    let mut device = Device::new(&sensors, config.tool_moment).map_err(|e| format!("{e:?}"))?;
+    device.core_polarizability = config.core_polarizability;
+    device.validate().map_err(|e| format!("{e:?}"))?;
+    Ok(device)
+}
+
+/// The board configuration the loop asks for: ±16 G (the tool saturates less), 1 kHz.
+fn board_config(current_limit: f64) -> Config {
+    Config {
+        watchdog_timeout_us: u32::try_from(WATCHDOG.as_micros()).unwrap_or(50_000),
+        status_period_ms: 0,
+        device: DeviceConfig::Omni(OmniConfig {
+            mag_range: MagRange::Gauss16,
+            mag_data_rate: MagDataRate::Fast1000,
+            current_limit: current_limit as f32,
+            max_coil_temperature: 60.0,
+        }),
+    }
+}
+
+/// Encodes and sends one message (frames always fit [`protocol::MAX_FRAME_LEN`]).
+fn send(link: &mut dyn Link, message: &HostMessage) -> Result<(), LinkError> {
+    let mut buf = [0u8; protocol::MAX_FRAME_LEN];
+    match protocol::encode(message, &mut buf) {
+        Ok(bytes) => link.send(bytes),
+        // Cannot happen for our own messages (sizes are checked at compile time); sending
+        // nothing is the safe reaction.
+        Err(_) => Ok(()),
+    }
+}
+
+/// Zero currents: the safe state.
+fn send_safe(link: &mut dyn Link, seq: u32) -> Result<(), LinkError> {
+    send(
+        link,
+        &HostMessage::SetCoilCurrents(CoilCurrents {
+            seq,
+            currents: [0.0; 3],
+        }),
+    )
+}
+
+/// Readings (T) and overflow flags of a frame.
+fn readings(frame: &OmniFrame) -> ([Vector3<f64>; 8], [[bool; 3]; 8]) {
+    let field = core::array::from_fn(|i| {
+        Vector3::from(frame.field_counts[i].map(|c| f64::from(frame.range.to_tesla(c))))
+    });
+    let overflow = core::array::from_fn(|i| {
+        core::array::from_fn(|k| frame.overflow.0 & (1 << (3 * i + k)) != 0)
+    });
+    (field, overflow)
+}
+
+/// Connects: handshake, configuration, and the board's fault state. A watchdog trip latched
+/// before we came (a previous host that stopped talking) is cleared; any other latched or
+/// reported fault ends the connection, with the coils commanded off.
+fn connect(link: &mut dyn Link, current_limit: f64) -> Result<(), OmniError> {
+    let connected = crate::connect::connect(link, Some(DeviceKind::Omni), Duration::from_secs(2))
+        .map_err(OmniError::Connect)?;
+    let lost = |e: LinkError| OmniError::Configure(e.to_string());
+    send(link, &HostMessage::Configure(board_config(current_limit))).map_err(lost)?;
+    send(link, &HostMessage::RequestStatus).map_err(lost)?;
+    let deadline = Instant::now() + Duration::from_secs(1);
+    let mut decoder = StreamDecoder::<DeviceMessage>::new();
+    let mut bytes = connected.leftover;
+    let (mut acknowledged, mut status_seen) = (false, false);
+    let mut faults: Vec<Fault> = Vec::new();
+    loop {
+        for m in decoder.feed(&bytes) {
+            match m {
+                Ok(DeviceMessage::ConfigAck(_)) => acknowledged = true,
+                Ok(DeviceMessage::Status(st)) => {
+                    status_seen = true;
+                    faults.extend(st.latched_fault);
+                }
+                Ok(DeviceMessage::Fault(report)) => faults.push(report.fault),
+                _ => {}
+            }
+        }
+        if acknowledged && status_seen {
+            break;
+        }
+        if Instant::now() >= deadline {
+            return Err(OmniError::Configure(format!(
+                "{} did not acknowledge the configuration and report its status within 1 s",
+                link.name()
+            )));
+        }
+        bytes.clear();
+        link.receive(&mut bytes, deadline).map_err(lost)?;
+    }
+    if let Some(f) = faults.iter().find(|f| !matches!(f, Fault::Watchdog { .. })) {
+        let stats = OmniStats {
+            safe_state_commanded: send_safe(link, 0).is_ok(),
+            faults: faults.len() as u64,
+            last_fault: Some(format!("{f:?}")),
+            ..OmniStats::default()
+        };
+        return Err(OmniError::Fault(format!("{f:?}"), Box::new(stats)));
+    }
+    if !faults.is_empty() {
+        send(link, &HostMessage::ClearFault).map_err(lost)?;
+    }
+    Ok(())
+}
+
+/// The virtual board's ground truth: the true tool position (m).
+pub type TruthFn<'a, L> = Box<dyn FnMut(&mut L) -> Option<Vector3<f64>> + 'a>;
+/// The latest external force intent (N).
+pub type IntentFn<'a> = Box<dyn FnMut() -> Option<Vector3<f64>> + 'a>;
+/// Where status lines go.
+pub type StatusFn<'a> = Box<dyn FnMut(&str) + 'a>;
+
+/// What the loop reports to, and asks of, the rest of the program.
+pub struct Hooks<'a, L> {
+    /// The virtual board's true tool position (m), for the tracking error; `None` for a real
+    /// board.
+    pub truth: Option<TruthFn<'a, L>>,
+    /// The latest external force intent (N), for [`App::External`]; called once per batch of
+    /// frames.
+    pub intent: Option<IntentFn<'a>>,
+    /// Every answered frame and every status go to each sink.
+    pub sinks: Vec<&'a mut dyn Sink>,
+    /// Status lines (every `status_every`).
+    pub status: Option<StatusFn<'a>>,
+}
+
+impl<L> Default for Hooks<'_, L> {
+    fn default() -> Self {
+        Self {
+            truth: None,
+            intent: None,
+            sinks: Vec::new(),
+            status: None,
+        }
+    }
+}
+
+/// Runs the loop on `link` until `stop`, `--duration`, a fault or the board going away.
+pub fn run<L: Link>(
+    link: &mut L,
+    device: Device<f64>,
+    options: &OmniOptions,
+    stop: &AtomicBool,
+    hooks: &mut Hooks<'_, L>,
+) -> Result<OmniStats, OmniError> {
+    if !(options.max_force.is_finite() && options.max_force >= 0.0) {
+        return Err(OmniError::Model(format!(
+            "max force {}: must be ≥ 0 N",
+            options.max_force
+        )));
+    }
+    if !(options.current_limit.is_finite() && options.current_limit > 0.0) {
+        return Err(OmniError::Model(format!(
+            "current limit {}: must be > 0 A",
+            options.current_limit
+        )));
+    }
+    connect(link, options.current_limit)?;
+    let calibration = CoilCalibration::new(Matrix3::from_iterator(
+        device_coil_calibration(&device).iter().copied(),
+    ))
+    .map_err(|e| OmniError::Model(format!("{e:?}")))?;
+    let law = ForceLaw::new(calibration, options.current_limit)
+        .map_err(|e| OmniError::Model(format!("{e:?}")))?;
+    let coil_params: [CoilParams<f64>; 3] = core::array::from_fn(CoilParams::omni_v2);
+    let mut guard =
+        ThermalGuard::new(coil_params).map_err(|e| OmniError::Model(format!("{e:?}")))?;
+    // The firmware's estimator settings: a window of 32 frames, only while the current is
+    // steady (an inductive transient is not resistance).
+    let mut estimators: [ResistanceEstimator<f64, { firmware::omni::WINDOW }>; 3] =
+        core::array::from_fn(|_| ResistanceEstimator::new(0.2).with_max_ripple(0.05));
+    let tool_moment = device.tool_moment;
+    let mut tracker = Tracker::new(device, TrackerConfig::default());
+    let mut app = options.app.clone();
+
+    let mut stats = OmniStats::default();
+    let start = Instant::now();
+    let end = options
+        .duration
+        .map(|d| start + Duration::from_secs_f64(d.max(0.0)));
+    let mut next_status = options.status_every.map(|_| start);
+    let mut decoder = StreamDecoder::<DeviceMessage>::new();
+    let mut bytes = Vec::with_capacity(4096);
+    let mut last_frame_at = start;
+    let mut last_seq: Option<u32> = None;
+    let mut command_seq: u32 = 0;
+    let mut last_command: Option<(Instant, [f64; 3])> = None;
+    let mut frames_in_batch: Vec<OmniFrame> = Vec::with_capacity(16);
+    let mut previous_measured: Option<Vector3<f64>> = None;
+
+    let result: Result<(), OmniError> = 'run: loop {
+        if stop.load(Ordering::Relaxed) || end.is_some_and(|e| Instant::now() >= e) {
+            break 'run Ok(());
+        }
+        bytes.clear();
+        let wait_until = Instant::now() + 5 * FRAME_PERIOD;
+        match link.receive(&mut bytes, wait_until) {
+            Ok(()) => {}
+            Err(LinkError::Ended { .. }) => break 'run Ok(()),
+            Err(e) => break 'run Err(OmniError::Lost(e, Box::default())),
+        }
+        let received = Instant::now();
+        frames_in_batch.clear();
+        let mut fault: Option<String> = None;
+        for m in decoder.feed(&bytes) {
+            match m {
+                Ok(DeviceMessage::OmniFrame(f)) => frames_in_batch.push(f),
+                Ok(DeviceMessage::Fault(report)) => {
+                    stats.faults += 1;
+                    stats.last_fault = Some(format!("{report:?}"));
+                    if matches!(report.fault, Fault::Watchdog { .. }) {
+                        stats.watchdog_trips += 1;
+                        let _ = send(link, &HostMessage::ClearFault);
+                    } else {
+                        fault = Some(format!("{report:?}"));
+                    }
+                }
+                Ok(_) => {}
+                Err(_) => stats.bad_frames += 1,
+            }
+        }
+        if let Some(report) = fault {
+            break 'run Err(OmniError::Fault(report, Box::default()));
+        }
+        if frames_in_batch.is_empty() {
+            if received.duration_since(last_frame_at) > DEVICE_TIMEOUT {
+                break 'run Err(OmniError::Lost(
+                    LinkError::Lost {
+                        link: link.name(),
+                        reason: format!(
+                            "no sensor frame for {} ms",
+                            received.duration_since(last_frame_at).as_millis()
+                        ),
+                    },
+                    Box::default(),
+                ));
+            }
+            continue;
+        }
+        last_frame_at = received;
+        if let AppKind::External = app_kind(&app)
+            && let Some(f) = hooks.intent.as_mut().and_then(|i| i())
+        {
+            app = App::External(f);
+        }
+        let received_ns = u64::try_from(received.duration_since(start).as_nanos()).unwrap_or(0);
+        let count = frames_in_batch.len();
+        for (k, frame) in frames_in_batch.iter().enumerate() {
+            stats.frames += 1;
+            if let Some(prev) = last_seq {
+                let gap = u64::from(frame.seq.wrapping_sub(prev)).saturating_sub(1);
+                // A gap beyond a second is a board restart, not a loss.
+                if gap < 1000 {
+                    stats.frames_missed += gap;
+                    stats.deadline_misses += gap;
+                }
+            }
+            last_seq = Some(frame.seq);
+            let (field, overflow) = readings(frame);
+            let measured = Vector3::from(frame.coils.map(|c| f64::from(c.current)));
+            for (k, c) in frame.coils.iter().enumerate() {
+                let p = &coil_params[k];
+                if estimators[k].push(f64::from(c.voltage), f64::from(c.current))
+                    && let Some(r) = estimators[k].estimate()
+                    // Plausible for a copper coil (−40 to 250 °C), as the firmware checks.
+                    && (p.resistance(-40.0)..=p.resistance(250.0)).contains(&r)
+                {
+                    guard.set_temperature(k, p.temperature_from_resistance(r));
+                }
+            }
+            let t = frame.timestamp_us as f64 * 1e-6;
+            // The sensors sampled somewhere between this tick and the previous one.
+            let seen = previous_measured.map_or(measured, |p| (p + measured) * 0.5);
+            previous_measured = Some(measured);
+            let estimate = tracker.update(t, &field, &overflow, &seen);
+            stats.tracked[track_index(estimate.status)] += 1;
+            let pose = estimate.pose.map(|p| (p.position, p.axis));
+            stats.last_position = pose.map(|p| p.0);
+            // Only the newest frame of a batch is answered: older ones are already late. Every
+            // frame is tracked and goes to the sinks.
+            if k + 1 < count {
+                let outcome = FrameOutcome {
+                    frame: *frame,
+                    field,
+                    received_ns,
+                    status: estimate.status,
+                    pose,
+                    velocity: estimate.velocity,
+                    iterations: estimate.iterations,
+                    chi2_dof: estimate.chi2_dof,
+                    answered: false,
+                    force_requested: Vector3::zeros(),
+                    force_commanded: Vector3::zeros(),
+                    currents: last_command.map_or([0.0; 3], |(_, c)| c),
+                    force_status: 4,
+                    command_seq,
+                    latency_ns: 0,
+                };
+                for s in hooks.sinks.iter_mut() {
+                    s.frame(&outcome);
+                }
+                continue;
+            }
+            if let (Some(e), Some((p, _))) = (hooks.truth.as_mut().and_then(|t| t(link)), pose) {
+                stats
+                    .tracking_error
+                    .get_or_insert_with(|| Histogram::new(1e-6, 0.2))
+                    .record((e - p).norm());
+            }
+
+            // Intent → force law → thermal limiter.
+            let (force_requested, mut force_commanded, mut currents, mut force_status) = match pose
+            {
+                Some((position, axis)) => {
+                    let tool = ToolState {
+                        position,
+                        moment: axis * tool_moment,
+                        velocity: estimate.velocity,
+                    };
+                    let f = app::cap_force(app.force(&tool), options.max_force);
+                    if f.norm() == 0.0 {
+                        (f, Vector3::zeros(), [0.0; 3], 4)
+                    } else {
+                        match law.solve(&position, &tool.moment, &f) {
+                            Ok(c) => (
+                                f,
+                                c.achieved,
+                                [c.currents.x, c.currents.y, c.currents.z],
+                                match c.status {
+                                    ForceStatus::Reached => 0,
+                                    ForceStatus::CurrentLimited { .. } => 1,
+                                    ForceStatus::Unreachable { .. } => 2,
+                                },
+                            ),
+                            Err(_) => (f, Vector3::zeros(), [0.0; 3], 4),
+                        }
+                    }
+                }
+                None => (Vector3::zeros(), Vector3::zeros(), [0.0; 3], 4),
+            };
+            let now = Instant::now();
+            if let Some((at, applied)) = last_command {
+                let held = now
+                    .duration_since(at)
+                    .as_secs_f64()
+                    .min(WATCHDOG.as_secs_f64());
+                if held > 0.0 {
+                    let _ = guard.advance(&applied, held);
+                }
+            }
+            match guard.limit(&currents, WATCHDOG.as_secs_f64()) {
+                Ok(limited) => {
+                    if limited.scale < 1.0 {
+                        currents = limited.currents;
+                        force_commanded *= limited.scale;
+                        force_status = 3;
+                    }
+                }
+                Err(_) => {
+                    currents = [0.0; 3];
+                    force_commanded = Vector3::zeros();
+                    force_status = 4;
+                }
+            }
+            // The last word before the wire: finite and within the limit, always.
+            if !currents.iter().all(|c| c.is_finite()) {
+                currents = [0.0; 3];
+                force_status = 4;
+            }
+            let limit = options.current_limit;
+            currents = currents.map(|c| c.clamp(-limit, limit));
+            let previous = last_command.map_or([0.0; 3], |(_, c)| c);
+            let slewed = slew(previous, currents, options.slew_per_frame);
+            if slewed != currents {
+                let target = Vector3::from(currents);
+                let ratio = if target.norm() > 0.0 {
+                    Vector3::from(slewed).dot(&target) / target.norm_squared()
+                } else {
+                    0.0
+                };
+                force_commanded *= ratio.clamp(0.0, 1.0);
+                currents = slewed;
+            }
+            command_seq = command_seq.wrapping_add(1);
+            let command = HostMessage::SetCoilCurrents(CoilCurrents {
+                seq: command_seq,
+                currents: currents.map(|c| c as f32),
+            });
+            if let Err(e) = send(link, &command) {
+                break 'run Err(OmniError::Lost(e, Box::default()));
+            }
+            let sent = Instant::now();
+            last_command = Some((sent, currents));
+            stats.commands += 1;
+            stats.force_status[force_status] += 1;
+            let latency = sent.duration_since(received);
+            stats.latency.record(latency.as_secs_f64());
+            if latency > FRAME_PERIOD {
+                stats.deadline_misses += 1;
+            }
+            stats.coil_temperature_c = guard.temperatures();
+            let outcome = FrameOutcome {
+                frame: *frame,
+                field,
+                received_ns,
+                status: estimate.status,
+                pose,
+                velocity: estimate.velocity,
+                iterations: estimate.iterations,
+                chi2_dof: estimate.chi2_dof,
+                answered: true,
+                force_requested,
+                force_commanded,
+                currents,
+                force_status,
+                command_seq,
+                latency_ns: u64::try_from(latency.as_nanos()).unwrap_or(u64::MAX),
+            };
+            for s in hooks.sinks.iter_mut() {
+                s.frame(&outcome);
+            }
+        }
+        stats.wall_s = start.elapsed().as_secs_f64();
+        if let (Some(every), Some(due)) = (options.status_every, next_status)
+            && Instant::now() >= due
+        {
+            if let Some(line) = hooks.status.as_mut() {
+                line(&stats.status_line());
+            }
+            for s in hooks.sinks.iter_mut() {
+                s.status(received_ns, &stats);
+            }
+            next_status = Some(due + Duration::from_secs_f64(every));
+        }
+    };
+
+    // The safe state first, whatever happened.
+    stats.safe_state_commanded = send_safe(link, command_seq.wrapping_add(1)).is_ok();
+    stats.wall_s = start.elapsed().as_secs_f64();
+    for s in hooks.sinks.iter_mut() {
+        s.status(
+            u64::try_from(start.elapsed().as_nanos()).unwrap_or(0),
+            &stats,
+        );
+        s.finish();
+    }
+    match result {
+        Ok(()) => Ok(stats),
+        Err(OmniError::Lost(e, _)) => Err(OmniError::Lost(e, Box::new(stats))),
+        Err(OmniError::Fault(r, _)) => Err(OmniError::Fault(r, Box::new(stats))),
+        Err(e) => Err(e),
+    }
+}
+
+/// Moves `from` towards `to` by at most `step` amperes on any coil, all coils along the same
+/// straight line (so the electromagnet's moment turns smoothly).
+///
+/// Why: each magnetometer samples at its own phase within a frame, while the frame reports
+/// the currents of the control tick. A current that jumps between two frames makes the coil
+/// field a sensor saw differ from the one the tracker subtracts (`G_i I`): at 1 A, about
+/// 0.25 mT at the ring, which the tracker reads as millimetres. The coils' own L/R (1.5 ms)
+/// smooths less than that.
+pub fn slew(from: [f64; 3], to: [f64; 3], step: f64) -> [f64; 3] {
+    let delta = Vector3::from(to) - Vector3::from(from);
+    let peak = delta.amax();
+    if peak <= step || step.is_nan() || step < 0.0 {
+        return to;
+    }
+    let d = delta * (step / peak);
+    [from[0] + d.x, from[1] + d.y, from[2] + d.z]
+}
+
+fn app_kind(app: &App) -> AppKind {
+    match app {
+        App::None => AppKind::None,
+        App::ForceMaps(_) => AppKind::ForceMap,
+        App::Drag { .. } => AppKind::Drag,
+        App::External(_) => AppKind::External,
+    }
+}
+
+/// The electromagnet's calibration `C` as the device model holds it: recovered from the coil
+/// maps, `G_i = J_i C` with `J_i = ∂B/∂m(s_i)`, by least squares over the sensors.
+fn device_coil_calibration(device: &Device<f64>) -> Matrix3<f64> {
+    let mut jtj = Matrix3::zeros();
+    let mut jtg = Matrix3::zeros();
+    for s in device.sensors() {
+        // The map is in the sensor frame: rotate it into the device frame first.
+        let j = dipole::field_jacobian_moment(&s.position);
+        jtj += j.transpose() * j;
+        jtg += j.transpose() * (s.rotation * s.coil_map);
+    }
+    jtj.try_inverse().map_or(Matrix3::zeros(), |inv| inv * jtg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_model_of_the_virtual_board_returns_its_calibration() {
+        let config = OmniSimConfig::omni_v2();
+        let device = device_model(&config).unwrap();
+        let c = device_coil_calibration(&device);
+        assert!((c - config.calibration).norm() < 1e-9, "{c}");
+        assert_eq!(device.tool_moment, config.tool_moment);
+    }
+
+    #[test]
+    fn frames_convert_counts_and_flags() {
+        let mut frame = OmniFrame {
+            seq: 1,
+            timestamp_us: 0,
+            field_counts: [[0; 3]; 8],
+            overflow: protocol::device::OverflowFlags(1 << (3 * 2 + 1)),
+            stale: 0,
+            range: MagRange::Gauss16,
+            coils: [protocol::device::CoilSample {
+                voltage: 0.0,
+                current: 0.0,
+            }; 3],
+        };
+        frame.field_counts[0][2] = 1711;
+        let (field, flags) = readings(&frame);
+        assert!((field[0].z - 1e-4).abs() < 1e-9);
+        assert!(flags[2][1] && !flags[2][0] && !flags[0][2]);
+    }
+}

@@ -1,0 +1,294 @@
+//! Where the Omni loop's results go, frame by frame: a POSES.csv log, an MCAP recording, the
+//! IPC topics. Each implements [`Sink`]; the loop hands every sink the same
+//! [`FrameOutcome`](super::FrameOutcome). A sink never stops the loop: it keeps its first
+//! error and stops writing.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+
+use nalgebra::Vector3;
+use serde_json::json;
+
+use super::{FORCE_NAMES, FrameOutcome, OmniStats, TRACK_NAMES, track_index};
+use crate::record::{POSE_SCHEMA, RecordError, Recorder, pose_in_frame, stamp};
+
+/// Receives the loop's results.
+pub trait Sink {
+    /// One answered frame.
+    fn frame(&mut self, outcome: &FrameOutcome);
+    /// The loop figures (every status period and once at the end); `t_ns` since the start.
+    fn status(&mut self, t_ns: u64, stats: &OmniStats);
+    /// The run is over: flush and close.
+    fn finish(&mut self);
+    /// The first error, if writing stopped.
+    fn error(&self) -> Option<String>;
+}
+
+/// `--poses FILE.csv`: one row per frame: the board's frame number, the tracker's pose, and
+/// the command in force (the one answering this frame, or the previous one when this frame
+/// arrived in a batch and was not answered; `latency_us` is then empty).
+pub struct PoseLog {
+    out: Option<BufWriter<File>>,
+    error: Option<String>,
+}
+
+/// The header of [`PoseLog`] files.
+pub const POSE_LOG_HEADER: &str =
+    "frame_seq,device_time_us,status,x_m,y_m,z_m,ux,uy,uz,fx_n,fy_n,fz_n,i0_a,i1_a,i2_a,latency_us";
+
+impl PoseLog {
+    /// Creates `path` and writes the header.
+    pub fn create(path: &std::path::Path) -> Result<Self, std::io::Error> {
+        let mut out = BufWriter::new(File::create(path)?);
+        writeln!(out, "{POSE_LOG_HEADER}")?;
+        Ok(Self {
+            out: Some(out),
+            error: None,
+        })
+    }
+
+    fn fail(&mut self, e: std::io::Error) {
+        self.error.get_or_insert_with(|| e.to_string());
+        self.out = None;
+    }
+}
+
+impl Sink for PoseLog {
+    fn frame(&mut self, o: &FrameOutcome) {
+        let Some(out) = self.out.as_mut() else {
+            return;
+        };
+        let (p, u) = o
+            .pose
+            .unwrap_or((Vector3::repeat(f64::NAN), Vector3::repeat(f64::NAN)));
+        let f = o.force_commanded;
+        let i = o.currents;
+        let latency = if o.answered {
+            format!("{:.1}", o.latency_ns as f64 * 1e-3)
+        } else {
+            String::new()
+        };
+        let r = writeln!(
+            out,
+            "{},{},{},{:.7},{:.7},{:.7},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{}",
+            o.frame.seq,
+            o.frame.timestamp_us,
+            o.status.as_str(),
+            p.x,
+            p.y,
+            p.z,
+            u.x,
+            u.y,
+            u.z,
+            f.x,
+            f.y,
+            f.z,
+            i[0],
+            i[1],
+            i[2],
+            latency,
+        );
+        if let Err(e) = r {
+            self.fail(e);
+        }
+    }
+
+    fn status(&mut self, _: u64, _: &OmniStats) {}
+
+    fn finish(&mut self) {
+        if let Some(mut out) = self.out.take()
+            && let Err(e) = out.flush()
+        {
+            self.fail(e);
+        }
+    }
+
+    fn error(&self) -> Option<String> {
+        self.error.clone()
+    }
+}
+
+const FRAME_SCHEMA: (&str, &str) = (
+    "haptics.OmniFrame",
+    r#"{"title":"haptics.OmniFrame","description":"One magnetometer frame of the Omni","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"seq":{"type":"integer","description":"board frame number"},"device_time_us":{"type":"integer"},"field_counts":{"type":"array","description":"raw per sensor [x, y, z] counts, as the board sent them (replay reads these)","items":{"type":"array","items":{"type":"integer"}}},"range_gauss":{"type":"integer","description":"magnetometer full scale (4, 8, 12, 16 G)"},"field_ut":{"type":"array","description":"per sensor [x, y, z] in µT, sensor frame","items":{"type":"array","items":{"type":"number"}}},"overflow":{"type":"integer","description":"bit 3·sensor + axis: saturated"},"stale":{"type":"integer","description":"bit i: sensor i had no new sample"},"coil_current_a":{"type":"array","items":{"type":"number"}},"coil_voltage_v":{"type":"array","items":{"type":"number"}}}}"#,
+);
+
+const TRACK_SCHEMA: (&str, &str) = (
+    "haptics.OmniTrack",
+    r#"{"title":"haptics.OmniTrack","description":"The tracker's estimate for one frame","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_seq":{"type":"integer"},"status":{"type":"string","enum":["tracking","acquired","coasting","lost"]},"position_m":{"type":"array","items":{"type":"number"}},"axis":{"type":"array","items":{"type":"number"}},"velocity_m_s":{"type":"array","items":{"type":"number"}},"iterations":{"type":"integer"},"chi2_dof":{"type":"number"}}}"#,
+);
+
+const COMMAND_SCHEMA: (&str, &str) = (
+    "haptics.OmniCommand",
+    r#"{"title":"haptics.OmniCommand","description":"The coil command answering one frame","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"seq":{"type":"integer"},"frame_seq":{"type":"integer"},"force_requested_n":{"type":"array","items":{"type":"number"}},"force_commanded_n":{"type":"array","items":{"type":"number"}},"currents_a":{"type":"array","items":{"type":"number"}},"force_law":{"type":"string","enum":["reached","current_limited","unreachable","thermal_limited","zero"]},"latency_us":{"type":"number","description":"frame bytes in to command bytes out"}}}"#,
+);
+
+const STATUS_SCHEMA: (&str, &str) = (
+    "haptics.OmniStatus",
+    r#"{"title":"haptics.OmniStatus","description":"Omni loop figures since the start","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_rate_hz":{"type":"number"},"latency_us_median":{"type":"number"},"latency_us_p99":{"type":"number"},"latency_us_max":{"type":"number"},"deadline_misses":{"type":"integer"},"frames":{"type":"integer"},"bad_frames":{"type":"integer"},"coil_temperature_c":{"type":"array","items":{"type":"number"}}}}"#,
+);
+
+/// The rotation (x, y, z, w) taking +z onto the unit vector `u`.
+fn quaternion_from_z(u: &Vector3<f64>) -> [f64; 4] {
+    let z = Vector3::z();
+    let w = 1.0 + z.dot(u);
+    if w < 1e-9 {
+        // Pointing straight down: half a turn about x.
+        return [1.0, 0.0, 0.0, 0.0];
+    }
+    let v = z.cross(u);
+    let n = (v.norm_squared() + w * w).sqrt();
+    [v.x / n, v.y / n, v.z / n, w / n]
+}
+
+/// `--record FILE.mcap` for the Omni: `/omni/frame`, `/omni/pose` (a `foxglove.PoseInFrame`
+/// in frame `omni`, +z of the pose along the tool's axis), `/omni/track`, `/omni/command`,
+/// `/omni/status`.
+pub struct OmniRecorder {
+    file: Option<Recorder>,
+    channels: [u16; 5],
+    error: Option<String>,
+    /// Messages written.
+    pub messages: u64,
+}
+
+impl OmniRecorder {
+    /// Creates `path` with the Omni channels.
+    pub fn create(path: &std::path::Path) -> Result<Self, RecordError> {
+        let mut file = Recorder::create(path)?;
+        let channels = [
+            file.channel("/omni/frame", FRAME_SCHEMA)?,
+            file.channel("/omni/pose", POSE_SCHEMA)?,
+            file.channel("/omni/track", TRACK_SCHEMA)?,
+            file.channel("/omni/command", COMMAND_SCHEMA)?,
+            file.channel("/omni/status", STATUS_SCHEMA)?,
+        ];
+        Ok(Self {
+            file: Some(file),
+            channels,
+            error: None,
+            messages: 0,
+        })
+    }
+
+    fn write_all(&mut self, messages: &[(usize, serde_json::Value)], ns: u64) {
+        let Some(file) = self.file.as_mut() else {
+            return;
+        };
+        for (k, m) in messages {
+            if let Err(e) = file.write(self.channels[*k], ns, m) {
+                self.error.get_or_insert_with(|| e.to_string());
+                self.file = None;
+                return;
+            }
+        }
+        self.messages = file.messages;
+    }
+}
+
+impl Sink for OmniRecorder {
+    fn frame(&mut self, o: &FrameOutcome) {
+        let Some(ns) = self.file.as_ref().map(Recorder::now_ns) else {
+            return;
+        };
+        let f = &o.frame;
+        let mut messages = vec![(
+            0,
+            json!({
+                "timestamp": stamp(ns),
+                "seq": f.seq,
+                "device_time_us": f.timestamp_us,
+                "field_counts": f.field_counts,
+                "range_gauss": f.range.full_scale_gauss(),
+                "field_ut": o.field.iter().map(|b| [b.x * 1e6, b.y * 1e6, b.z * 1e6]).collect::<Vec<_>>(),
+                "overflow": f.overflow.0,
+                "stale": f.stale,
+                "coil_current_a": f.coils.map(|c| c.current),
+                "coil_voltage_v": f.coils.map(|c| c.voltage),
+            }),
+        )];
+        if let Some((p, u)) = o.pose {
+            messages.push((
+                1,
+                pose_in_frame(ns, "omni", [p.x, p.y, p.z], quaternion_from_z(&u)),
+            ));
+        }
+        let (p, u) = o.pose.map_or((None, None), |(p, u)| {
+            (Some([p.x, p.y, p.z]), Some([u.x, u.y, u.z]))
+        });
+        let v = o.velocity;
+        messages.push((
+            2,
+            json!({
+                "timestamp": stamp(ns),
+                "frame_seq": f.seq,
+                "status": TRACK_NAMES[track_index(o.status)],
+                "position_m": p,
+                "axis": u,
+                "velocity_m_s": [v.x, v.y, v.z],
+                "iterations": o.iterations,
+                "chi2_dof": o.chi2_dof,
+            }),
+        ));
+        let (fr, fc) = (o.force_requested, o.force_commanded);
+        if o.answered {
+            messages.push((
+                3,
+                json!({
+                    "timestamp": stamp(ns),
+                    "seq": o.command_seq,
+                    "frame_seq": f.seq,
+                    "force_requested_n": [fr.x, fr.y, fr.z],
+                    "force_commanded_n": [fc.x, fc.y, fc.z],
+                    "currents_a": o.currents,
+                    "force_law": FORCE_NAMES[o.force_status.min(4)],
+                    "latency_us": o.latency_ns as f64 * 1e-3,
+                }),
+            ));
+        }
+        self.write_all(&messages, ns);
+    }
+
+    fn status(&mut self, _: u64, stats: &OmniStats) {
+        let Some(ns) = self.file.as_ref().map(Recorder::now_ns) else {
+            return;
+        };
+        let mut m = stats.to_json();
+        if let Some(o) = m.as_object_mut() {
+            o.insert("timestamp".into(), stamp(ns));
+        }
+        self.write_all(&[(4, m)], ns);
+    }
+
+    fn finish(&mut self) {
+        if let Some(file) = self.file.take()
+            && let Err(e) = file.finish()
+        {
+            self.error.get_or_insert_with(|| e.to_string());
+        }
+    }
+
+    fn error(&self) -> Option<String> {
+        self.error.clone()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quaternions_turn_z_onto_the_axis() {
+        for u in [
+            Vector3::z(),
+            -Vector3::z(),
+            Vector3::x(),
+            Vector3::new(0.3, -0.4, 0.5).normalize(),
+        ] {
+            let [x, y, z, w] = quaternion_from_z(&u);
+            let q =
+                nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+            assert!((q * Vector3::z() - u).norm() < 1e-12, "{u}");
+        }
+    }
+}

@@ -1,0 +1,115 @@
+//! Record → replay: `haptics omni --record` on the virtual board, then the recording as the
+//! board (`--device replay:FILE.mcap`) gives the same poses, frame by frame.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::Command;
+
+fn haptics() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_haptics"))
+}
+
+fn temp(name: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("haptics-replay-{}-{name}", std::process::id()))
+}
+
+/// frame_seq → (status, x, y, z) from a `--poses` file.
+fn poses(path: &PathBuf) -> BTreeMap<u64, (String, String, String, String)> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some(host::omni::POSE_LOG_HEADER));
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                f[0].parse().unwrap(),
+                (f[2].into(), f[3].into(), f[4].into(), f[5].into()),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn a_replayed_recording_gives_the_same_poses() {
+    let (mcap, live, again) = (temp("run.mcap"), temp("live.csv"), temp("again.csv"));
+    let out = haptics()
+        .args([
+            "omni",
+            "--device",
+            "sim",
+            "--duration",
+            "2",
+            "--status-every",
+            "0",
+        ])
+        .arg("--record")
+        .arg(&mcap)
+        .arg("--poses")
+        .arg(&live)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let recorded_frames = summary["frames"].as_u64().unwrap();
+
+    let out = haptics()
+        .arg("omni")
+        .arg("--device")
+        .arg(format!("replay:{}", mcap.display()))
+        .args(["--replay-pace", "max", "--status-every", "0"])
+        .arg("--poses")
+        .arg(&again)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let replayed: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // Every recorded frame came back, and at maximum pace each was answered.
+    assert_eq!(replayed["frames"].as_u64(), Some(recorded_frames));
+    assert_eq!(replayed["commands"].as_u64(), Some(recorded_frames));
+    assert_eq!(replayed["bad_frames"].as_u64(), Some(0));
+
+    let (a, b) = (poses(&live), poses(&again));
+    assert!(a.len() > 100, "{} live rows", a.len());
+    let mut compared = 0;
+    for (seq, pose) in &a {
+        let other = b
+            .get(seq)
+            .unwrap_or_else(|| panic!("frame {seq} not replayed"));
+        assert_eq!(pose, other, "frame {seq}");
+        compared += 1;
+    }
+    assert_eq!(compared, a.len());
+    for f in [&mcap, &live, &again] {
+        std::fs::remove_file(f).ok();
+    }
+}
+
+#[test]
+fn bad_recordings_are_refused_with_a_reason() {
+    let not_mcap = temp("not.mcap");
+    std::fs::write(&not_mcap, b"hello, I am not an MCAP file").unwrap();
+    for (device, expect) in [
+        ("replay:/nonexistent/run.mcap".to_string(), "No such file"),
+        (
+            format!("replay:{}", not_mcap.display()),
+            "not a readable MCAP",
+        ),
+    ] {
+        let out = haptics()
+            .args(["omni", "--device", &device, "--status-every", "0"])
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(expect), "{err}");
+    }
+    std::fs::remove_file(&not_mcap).ok();
+}
