@@ -259,3 +259,226 @@ pub fn connect(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::board::SimLink;
+    use crate::virtual_board::encode_with_version;
+    use protocol::Heartbeat;
+    use sim::{OmniSimConfig, VirtualOmni};
+
+    type Answer = Box<dyn FnMut(&[u8]) -> Vec<u8>>;
+
+    /// A link whose board answers what the host sent with `answer(bytes)`.
+    struct FakeLink {
+        inbox: Vec<u8>,
+        answer: Answer,
+        sent: usize,
+    }
+
+    impl FakeLink {
+        fn new(answer: impl FnMut(&[u8]) -> Vec<u8> + 'static) -> Self {
+            Self {
+                inbox: Vec::new(),
+                answer: Box::new(answer),
+                sent: 0,
+            }
+        }
+    }
+
+    impl Link for FakeLink {
+        fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
+            self.sent += 1;
+            let reply = (self.answer)(bytes);
+            self.inbox.extend(reply);
+            Ok(())
+        }
+        fn receive(&mut self, out: &mut Vec<u8>, deadline: Instant) -> Result<(), LinkError> {
+            if self.inbox.is_empty() {
+                std::thread::sleep(deadline.saturating_duration_since(Instant::now()));
+            }
+            out.append(&mut self.inbox);
+            Ok(())
+        }
+        fn name(&self) -> String {
+            "fake".into()
+        }
+    }
+
+    fn board_hello(protocol: ProtocolVersion, kind: DeviceKind) -> DeviceMessage {
+        DeviceMessage::Hello(DeviceHello {
+            protocol,
+            kind,
+            hardware_revision: 2,
+            firmware: SoftwareVersion {
+                major: 0,
+                minor: 1,
+                patch: 0,
+            },
+            device_id: 0xfeed,
+            simulated: false,
+        })
+    }
+
+    fn wire(msg: &DeviceMessage) -> Vec<u8> {
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        encode(msg, &mut buf).unwrap().to_vec()
+    }
+
+    #[test]
+    fn the_virtual_omni_answers_with_its_identity() {
+        let board = VirtualOmni::new(OmniSimConfig::omni_v2()).unwrap();
+        let mut link = SimLink::new(board);
+        let t = Instant::now();
+        let c = connect(&mut link, Some(DeviceKind::Omni), Duration::from_secs(5)).unwrap();
+        assert_eq!(c.hello.kind, DeviceKind::Omni);
+        assert!(c.hello.simulated);
+        assert_eq!(c.protocol, PROTOCOL_VERSION);
+        assert!(t.elapsed() < Duration::from_secs(1), "{:?}", t.elapsed());
+        // Handshaking again (a reconnecting host) works on a board that already streams.
+        let mut sink = Vec::new();
+        link.receive(&mut sink, Instant::now() + Duration::from_millis(30))
+            .unwrap();
+        let hello = handshake(&mut link, None, Duration::from_secs(5)).unwrap();
+        assert_eq!(hello, c.hello);
+    }
+
+    #[test]
+    fn the_wrong_kind_is_refused_with_both_names() {
+        let board = VirtualOmni::new(OmniSimConfig::omni_v2()).unwrap();
+        let mut link = SimLink::new(board);
+        let e = handshake(&mut link, Some(DeviceKind::MagPen), Duration::from_secs(5)).unwrap_err();
+        assert!(matches!(
+            e,
+            ConnectError::WrongKind {
+                expected: DeviceKind::MagPen,
+                found: DeviceKind::Omni
+            }
+        ));
+        let text = e.to_string();
+        assert!(
+            text.starts_with("the board is an Omni, not a MagPen"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn another_major_version_is_named_with_the_fix() {
+        let theirs = ProtocolVersion { major: 2, minor: 3 };
+        let mut link = FakeLink::new(move |_| {
+            let mut out = Vec::new();
+            encode_with_version(&board_hello(theirs, DeviceKind::Omni), theirs, &mut out);
+            out
+        });
+        let e = handshake(&mut link, None, Duration::from_secs(2)).unwrap_err();
+        match &e {
+            ConnectError::VersionMismatch { ours, theirs: t } => {
+                assert_eq!(*ours, PROTOCOL_VERSION);
+                assert_eq!(*t, theirs);
+            }
+            other => panic!("{other}"),
+        }
+        let text = e.to_string();
+        assert!(text.contains("2.3") && text.contains("1.0"), "{text}");
+        assert!(text.contains("bash scripts/build-firmware"), "{text}");
+    }
+
+    #[test]
+    fn a_hello_of_another_major_inside_a_frame_of_ours_is_refused_too() {
+        // The header says 1.x but the hello claims 2.0: `accept_hello` has the last word.
+        let theirs = ProtocolVersion { major: 2, minor: 0 };
+        let mut link = FakeLink::new(move |_| wire(&board_hello(theirs, DeviceKind::Omni)));
+        let e = handshake(&mut link, None, Duration::from_secs(2)).unwrap_err();
+        assert!(matches!(e, ConnectError::VersionMismatch { theirs: t, .. } if t == theirs));
+    }
+
+    #[test]
+    fn garbage_and_earlier_frames_are_skipped_and_the_leftover_kept() {
+        let mut link = FakeLink::new(|sent| {
+            // Only answer the hello (the first send is 0x00 + hello).
+            assert_eq!(sent.first(), Some(&0), "a lone delimiter first");
+            let mut out = vec![0x13, 0x37, 0xff, 0x42, 0x00, 0x01, 0x02]; // noise, cut frame
+            out.push(0);
+            out.extend(wire(&DeviceMessage::Heartbeat(Heartbeat {
+                seq: 1,
+                uptime_us: 5,
+            })));
+            out.extend(wire(&board_hello(
+                ProtocolVersion { major: 1, minor: 7 },
+                DeviceKind::MagPen,
+            )));
+            out.extend([0xaa, 0xbb]);
+            out
+        });
+        let c = connect(&mut link, Some(DeviceKind::MagPen), Duration::from_secs(2)).unwrap();
+        assert_eq!(c.hello.kind, DeviceKind::MagPen);
+        assert_eq!(c.protocol, ProtocolVersion { major: 1, minor: 0 });
+        assert_eq!(c.skipped, 3, "two corrupt frames and a heartbeat");
+        assert_eq!(c.leftover, [0xaa, 0xbb]);
+    }
+
+    #[test]
+    fn silence_times_out_after_resending_the_hello() {
+        let mut link = FakeLink::new(|_| Vec::new());
+        let t = Instant::now();
+        let e = handshake(&mut link, None, Duration::from_millis(800)).unwrap_err();
+        let waited = t.elapsed();
+        assert!(
+            waited >= Duration::from_millis(800) && waited < Duration::from_secs(3),
+            "{waited:?}"
+        );
+        assert!(link.sent >= 3, "resent every 250 ms: {} sends", link.sent);
+        let text = e.to_string();
+        assert!(
+            text.contains("no answer from fake within 0.8 s")
+                && text.contains("this project's firmware"),
+            "{text}"
+        );
+        let e = ConnectError::Timeout {
+            link: "/dev/ttyACM0".into(),
+            waited: DEFAULT_TIMEOUT,
+        };
+        assert!(
+            e.to_string()
+                .starts_with("no answer from /dev/ttyACM0 within 2 s: is it a haptics board"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn garbage_only_times_out() {
+        let mut link = FakeLink::new(|_| (1..=200u8).chain([0]).collect());
+        let e = handshake(&mut link, None, Duration::from_millis(600)).unwrap_err();
+        assert!(matches!(e, ConnectError::Timeout { .. }), "{e}");
+    }
+
+    #[test]
+    fn a_lost_link_is_reported_as_such() {
+        struct Gone;
+        impl Link for Gone {
+            fn send(&mut self, _: &[u8]) -> Result<(), LinkError> {
+                Err(LinkError::Lost {
+                    link: "gone".into(),
+                    reason: "unplugged".into(),
+                })
+            }
+            fn receive(&mut self, _: &mut Vec<u8>, _: Instant) -> Result<(), LinkError> {
+                Ok(())
+            }
+            fn name(&self) -> String {
+                "gone".into()
+            }
+        }
+        let e = handshake(&mut Gone, None, Duration::from_secs(1)).unwrap_err();
+        assert!(matches!(e, ConnectError::Link(_)));
+        assert!(e.to_string().contains("went away"), "{e}");
+    }
+
+    #[test]
+    fn durations_read_as_people_write_them() {
+        assert_eq!(seconds(Duration::from_secs(2)), "2 s");
+        assert_eq!(seconds(Duration::from_millis(500)), "0.5 s");
+        assert_eq!(seconds(Duration::from_millis(1250)), "1.25 s");
+    }
+}

@@ -11,9 +11,13 @@
 )]
 
 pub mod board;
+pub mod calibrate;
 pub mod connect;
+pub mod devices;
 pub mod magpen;
 pub mod omni;
 pub mod record;
 pub mod replay;
+pub mod serial;
 pub mod stats;
+pub mod virtual_board;

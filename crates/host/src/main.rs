@@ -25,6 +25,12 @@ struct Cli {
 enum Command {
     /// Omni: sensor frame → tracking → application → force law → thermal limiter → coils.
     Omni(host::omni::cli::OmniArgs),
+    /// The serial ports and the boards behind them (identity, firmware, protocol version).
+    Devices(host::devices::DevicesArgs),
+    /// Serve a virtual board on a pseudo-terminal, for hosts that talk to serial boards.
+    VirtualBoard(host::virtual_board::VirtualBoardArgs),
+    /// Omni: calibrate background, coil maps and tool moment; writes the tracker's DEVICE.json.
+    Calibrate(host::calibrate::CalibrateArgs),
     /// MagPen: pen samples → Kalman → MPCC (or a baseline) → stage and electromagnet.
     Magpen {
         /// The board: `sim` (the virtual MagPen with a simulated user, in real time).
@@ -85,6 +91,16 @@ fn load_path(
 
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
+        Command::Calibrate(args) => {
+            let stop = Arc::new(AtomicBool::new(false));
+            let flag = Arc::clone(&stop);
+            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
+                .map_err(|e| format!("cannot install the Ctrl-C handler: {e}"))?;
+            let summary = host::calibrate::run_cli(&args, &stop)?;
+            let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
+            println!("{text}");
+            Ok(())
+        }
         Command::Omni(args) => {
             let stop = Arc::new(AtomicBool::new(false));
             let flag = Arc::clone(&stop);
@@ -96,6 +112,25 @@ fn run(cli: Cli) -> Result<(), String> {
                 println!("{text}");
             }
             outcome.error.map_or(Ok(()), Err)
+        }
+        Command::Devices(args) => {
+            let outcome = host::devices::run_cli(&args);
+            print!("{}", outcome.stdout);
+            outcome.error.map_or(Ok(()), Err)
+        }
+        Command::VirtualBoard(args) => {
+            let stop = Arc::new(AtomicBool::new(false));
+            let flag = Arc::clone(&stop);
+            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
+                .map_err(|e| format!("cannot install the Ctrl-C handler: {e}"))?;
+            let report = host::virtual_board::run_cli(&args, &stop, &mut |path| {
+                // The first line on stdout: the port hosts open (tests read it).
+                println!("{path}");
+                let _ = std::io::Write::flush(&mut std::io::stdout());
+            })
+            .map_err(|e| e.to_string())?;
+            eprintln!("{}", report.to_json());
+            Ok(())
         }
         Command::Magpen {
             device,

@@ -8,6 +8,8 @@
 //!   `core_polarizability` (A·m²/T), `coil_map_error` and `model_error` (relative),
 //!   `model_error_length` (m).
 //!   Unknown fields are ignored; a missing required field is an error that names it.
+//!   [`device_to_json`] writes this format (one `noise` for all sensors: the per-axis RMS of
+//!   theirs).
 //! * **FRAMES.csv**: header `t,b0x,b0y,b0z,…,b{N-1}z[,ix,iy,iz]` (s, T in the sensor frames,
 //!   A); the coil columns may be absent (no actuation); N follows from the header and must
 //!   match the device.
@@ -332,4 +334,85 @@ pub fn pose_line(est: &Estimate<f64>, filtered: bool) -> String {
             est.status.as_str()
         ),
     }
+}
+
+/// One number as JSON; a non-finite one (which no validated device holds) as `null`, which
+/// [`parse_device`] then refuses rather than reading a wrong value.
+fn json_number(x: f64) -> String {
+    serde_json::to_string(&x).unwrap_or_else(|_| "null".into())
+}
+
+fn json_array(values: &[f64]) -> String {
+    let items: Vec<String> = values.iter().map(|&x| json_number(x)).collect();
+    format!("[{}]", items.join(", "))
+}
+
+/// Writes a device model as DEVICE.json text, the format [`parse_device`] reads: one line per
+/// sensor, coil map and background, numbers in their shortest exact form (so
+/// `parse_device(&device_to_json(&d))` gives `d` back bit for bit, but for the noise).
+///
+/// The format holds one `noise` for all sensors; a device whose sensors have their own (as
+/// [`crate::calibrate::background`] measures them) is written with the per-axis RMS of the
+/// sensors' noise.
+pub fn device_to_json(device: &Device<f64>) -> String {
+    let sensors = device.sensors();
+    let rows = |f: &dyn Fn(&Sensor<f64>) -> String| -> String {
+        let lines: Vec<String> = sensors.iter().map(|s| format!("    {}", f(s))).collect();
+        format!("[\n{}\n  ]", lines.join(",\n"))
+    };
+    let sensor_list = rows(&|s| {
+        let r = s.rotation;
+        format!(
+            "{{\"position\": {}, \"rotation\": {}}}",
+            json_array(s.position.as_slice()),
+            json_array(&[
+                r[(0, 0)],
+                r[(0, 1)],
+                r[(0, 2)],
+                r[(1, 0)],
+                r[(1, 1)],
+                r[(1, 2)],
+                r[(2, 0)],
+                r[(2, 1)],
+                r[(2, 2)],
+            ])
+        )
+    });
+    let coil_maps = rows(&|s| {
+        let m = s.coil_map;
+        let row = |k: usize| json_array(&[m[(k, 0)], m[(k, 1)], m[(k, 2)]]);
+        format!("[{}, {}, {}]", row(0), row(1), row(2))
+    });
+    let backgrounds = rows(&|s| json_array(s.background.as_slice()));
+    let noise = match sensors.first() {
+        // The same everywhere (as parse_device makes it): exactly that.
+        Some(first) if sensors.iter().all(|s| s.noise == first.noise) => first.noise,
+        _ => {
+            let mut sum = Vector3::<f64>::zeros();
+            for s in sensors {
+                sum += s.noise.component_mul(&s.noise);
+            }
+            (sum / sensors.len().max(1) as f64).map(f64::sqrt)
+        }
+    };
+    let fields = [
+        ("sensors", sensor_list),
+        ("tool_moment", json_number(device.tool_moment)),
+        ("coil_field_map", coil_maps),
+        ("background", backgrounds),
+        ("noise", json_array(noise.as_slice())),
+        ("full_scale", json_number(device.full_scale)),
+        (
+            "core_polarizability",
+            json_number(device.core_polarizability),
+        ),
+        ("coil_map_error", json_number(device.coil_map_error)),
+        ("model_error", json_number(device.model_error)),
+        ("model_error_length", json_number(device.model_error_length)),
+    ];
+    let body: Vec<String> = fields
+        .iter()
+        .map(|(name, value)| format!("  \"{name}\": {value}"))
+        .collect();
+    format!("{{\n{}\n}}\n", body.join(",\n"))
 }

@@ -1,16 +1,18 @@
 //! The `haptics omni` command line: flags → [`OmniOptions`], a device, sinks, the loop.
 
 use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 use clap::Args;
 
 use super::{
-    App, AppKind, Bump, ForceMapSettings, Hooks, OmniOptions, OmniRecorder, OmniStats, PoseLog,
-    Sink, device_model, run, virtual_omni,
+    App, AppKind, Bump, ForceMapSettings, Hooks, OmniError, OmniOptions, OmniRecorder, OmniStats,
+    PoseLog, Sink, device_model, run, virtual_omni,
 };
-use crate::board::SimLink;
+use crate::board::{Link, SimLink};
 use crate::replay::{Pace, ReplayLink, read_omni_frames};
+use crate::serial::SerialLink;
 
 /// `haptics omni` flags.
 #[derive(Args, Debug, Clone)]
@@ -57,6 +59,10 @@ pub struct OmniArgs {
     /// as the loop goes).
     #[arg(long, default_value = "recorded", value_parser = ["recorded", "max"])]
     pub replay_pace: String,
+    /// Serial board: when it goes away, wait this many seconds for it to come back and go on
+    /// (0: end the run, exit status 2).
+    #[arg(long, default_value_t = 0.0)]
+    pub reconnect: f64,
     /// The simulated user's seed (`--device sim`).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -149,6 +155,43 @@ impl OmniArgs {
     }
 }
 
+/// Runs the loop on a serial board; when the board goes away and `reconnect` seconds are
+/// allowed, waits that long for it to come back (the same path, or the same USB serial number),
+/// connects again and goes on. `--duration` counts over all connections.
+fn run_reconnecting(
+    link: &mut SerialLink,
+    model: &omni_track::Device<f64>,
+    options: &OmniOptions,
+    reconnect: f64,
+    stop: &AtomicBool,
+    hooks: &mut Hooks<'_, SerialLink>,
+) -> Result<OmniStats, OmniError> {
+    let start = Instant::now();
+    let mut options = options.clone();
+    let total = options.duration;
+    loop {
+        if let Some(d) = total {
+            options.duration = Some((d - start.elapsed().as_secs_f64()).max(1e-3));
+        }
+        let result = run(link, *model, &options, stop, hooks);
+        let Err(OmniError::Lost(e, stats)) = result else {
+            return result;
+        };
+        if reconnect <= 0.0 || stop.load(Ordering::Relaxed) {
+            return Err(OmniError::Lost(e, stats));
+        }
+        eprintln!("haptics: {e}; waiting up to {reconnect} s for it to come back");
+        let deadline = Instant::now() + Duration::from_secs_f64(reconnect);
+        match link.reopen(deadline) {
+            Ok(()) => eprintln!("haptics: {} is back, connecting again", link.name()),
+            Err(reason) => {
+                eprintln!("haptics: {reason}");
+                return Err(OmniError::Lost(e, stats));
+            }
+        }
+    }
+}
+
 /// The outcome for `main`: the summary (if the loop ran) and the error (if any).
 pub struct Outcome {
     /// The exit summary as JSON.
@@ -220,7 +263,7 @@ pub fn run_cli(args: &OmniArgs, stop: &AtomicBool) -> Outcome {
             sinks.push(r);
         }
         let status: Box<dyn FnMut(&str)> = Box::new(|line: &str| eprintln!("{line}"));
-        if args.device == "sim" {
+        let (result, sinks_after) = if args.device == "sim" {
             let board = match virtual_omni(args.seed) {
                 Ok(b) => b,
                 Err(e) => return fail(e),
@@ -235,12 +278,7 @@ pub fn run_cli(args: &OmniArgs, stop: &AtomicBool) -> Outcome {
                 status: Some(status),
             };
             let r = run(&mut link, model, &options, stop, &mut hooks);
-            errors = hooks
-                .sinks
-                .iter()
-                .filter_map(|s| s.error())
-                .collect::<Vec<_>>();
-            r
+            (r, hooks.sinks)
         } else if let Some(file) = args.device.strip_prefix("replay:") {
             let frames = match read_omni_frames(std::path::Path::new(file)) {
                 Ok(f) => f,
@@ -258,18 +296,36 @@ pub fn run_cli(args: &OmniArgs, stop: &AtomicBool) -> Outcome {
                 ..Hooks::default()
             };
             let r = run(&mut link, model, &options, stop, &mut hooks);
-            errors = hooks
-                .sinks
-                .iter()
-                .filter_map(|s| s.error())
-                .collect::<Vec<_>>();
-            r
+            (r, hooks.sinks)
         } else {
-            return fail(format!(
-                "--device {}: serial boards are not supported by this build yet",
-                args.device
-            ));
+            let mut link = match SerialLink::open(&args.device) {
+                Ok(l) => l,
+                Err(e) => return fail(format!("--device {}: {e}", args.device)),
+            };
+            let mut hooks = Hooks {
+                sinks,
+                status: Some(status),
+                ..Hooks::default()
+            };
+            let r = run_reconnecting(
+                &mut link,
+                &model,
+                &options,
+                args.reconnect,
+                stop,
+                &mut hooks,
+            );
+            (r, hooks.sinks)
+        };
+        let mut sinks_after = sinks_after;
+        for s in sinks_after.iter_mut() {
+            s.finish();
         }
+        errors = sinks_after
+            .iter()
+            .filter_map(|s| s.error())
+            .collect::<Vec<_>>();
+        result
     };
     let recorded = recorder.as_ref().map(|r| r.messages);
     match result {

@@ -369,7 +369,7 @@ fn board_config(current_limit: f64) -> Config {
 }
 
 /// Encodes and sends one message (frames always fit [`protocol::MAX_FRAME_LEN`]).
-fn send(link: &mut dyn Link, message: &HostMessage) -> Result<(), LinkError> {
+pub(crate) fn send(link: &mut dyn Link, message: &HostMessage) -> Result<(), LinkError> {
     let mut buf = [0u8; protocol::MAX_FRAME_LEN];
     match protocol::encode(message, &mut buf) {
         Ok(bytes) => link.send(bytes),
@@ -380,7 +380,7 @@ fn send(link: &mut dyn Link, message: &HostMessage) -> Result<(), LinkError> {
 }
 
 /// Zero currents: the safe state.
-fn send_safe(link: &mut dyn Link, seq: u32) -> Result<(), LinkError> {
+pub(crate) fn send_safe(link: &mut dyn Link, seq: u32) -> Result<(), LinkError> {
     send(
         link,
         &HostMessage::SetCoilCurrents(CoilCurrents {
@@ -391,7 +391,7 @@ fn send_safe(link: &mut dyn Link, seq: u32) -> Result<(), LinkError> {
 }
 
 /// Readings (T) and overflow flags of a frame.
-fn readings(frame: &OmniFrame) -> ([Vector3<f64>; 8], [[bool; 3]; 8]) {
+pub(crate) fn readings(frame: &OmniFrame) -> ([Vector3<f64>; 8], [[bool; 3]; 8]) {
     let field = core::array::from_fn(|i| {
         Vector3::from(frame.field_counts[i].map(|c| f64::from(frame.range.to_tesla(c))))
     });
@@ -403,8 +403,12 @@ fn readings(frame: &OmniFrame) -> ([Vector3<f64>; 8], [[bool; 3]; 8]) {
 
 /// Connects: handshake, configuration, and the board's fault state. A watchdog trip latched
 /// before we came (a previous host that stopped talking) is cleared; any other latched or
-/// reported fault ends the connection, with the coils commanded off.
-fn connect(link: &mut dyn Link, current_limit: f64) -> Result<(), OmniError> {
+/// reported fault ends the connection, with the coils commanded off. Returns the decoder the
+/// loop goes on with (it may hold the start of the board's next frame).
+pub(crate) fn connect(
+    link: &mut dyn Link,
+    current_limit: f64,
+) -> Result<StreamDecoder<DeviceMessage>, OmniError> {
     let connected = crate::connect::connect(link, Some(DeviceKind::Omni), Duration::from_secs(2))
         .map_err(OmniError::Connect)?;
     let lost = |e: LinkError| OmniError::Configure(e.to_string());
@@ -451,7 +455,7 @@ fn connect(link: &mut dyn Link, current_limit: f64) -> Result<(), OmniError> {
     if !faults.is_empty() {
         send(link, &HostMessage::ClearFault).map_err(lost)?;
     }
-    Ok(())
+    Ok(decoder)
 }
 
 /// The virtual board's ground truth: the true tool position (m).
@@ -469,7 +473,8 @@ pub struct Hooks<'a, L> {
     /// The latest external force intent (N), for [`App::External`]; called once per batch of
     /// frames.
     pub intent: Option<IntentFn<'a>>,
-    /// Every answered frame and every status go to each sink.
+    /// Every frame and every status go to each sink (the caller finishes them: a run may be
+    /// resumed on the same sinks after a reconnection).
     pub sinks: Vec<&'a mut dyn Sink>,
     /// Status lines (every `status_every`).
     pub status: Option<StatusFn<'a>>,
@@ -506,7 +511,7 @@ pub fn run<L: Link>(
             options.current_limit
         )));
     }
-    connect(link, options.current_limit)?;
+    let mut decoder = connect(link, options.current_limit)?;
     let calibration = CoilCalibration::new(Matrix3::from_iterator(
         device_coil_calibration(&device).iter().copied(),
     ))
@@ -530,7 +535,6 @@ pub fn run<L: Link>(
         .duration
         .map(|d| start + Duration::from_secs_f64(d.max(0.0)));
     let mut next_status = options.status_every.map(|_| start);
-    let mut decoder = StreamDecoder::<DeviceMessage>::new();
     let mut bytes = Vec::with_capacity(4096);
     let mut last_frame_at = start;
     let mut last_seq: Option<u32> = None;
@@ -793,7 +797,6 @@ pub fn run<L: Link>(
             u64::try_from(start.elapsed().as_nanos()).unwrap_or(0),
             &stats,
         );
-        s.finish();
     }
     match result {
         Ok(()) => Ok(stats),

@@ -1,0 +1,1038 @@
+//! `haptics calibrate`: runs omni-track's calibration procedures on a connected Omni and writes
+//! the tracker's device file (omni-track's DEVICE.json).
+//!
+//! | step | the tool | the coils | procedure |
+//! |---|---|---|---|
+//! | background | removed (≥ 2 m away) | off | [`calibrate::background`] (also each sensor's noise) |
+//! | coil maps | removed | off, each coil ±I alone, four combinations ± | [`calibrate::coil_maps`] (`G_i` and the background) |
+//! | tool moment | at [`REFERENCE`], axis at the centre | off | [`calibrate::tool_moment`] |
+//! | sensor placement (`--placements`) | at [`placement_poses`] | off | [`calibrate::sensor_placement`] |
+//!
+//! Each measurement commands its currents, lets them settle ([`SETTLE`], in the board's time),
+//! then averages frames for `--seconds-per-step` of the board's time. The command is repeated
+//! with every batch of frames (and at least every [`KEEP_ALIVE`]) so the board's watchdog never
+//! starves, also while the user is asked to move the tool; zero currents are commanded when the
+//! procedure ends, however it ends ([`Session`] does it when dropped).
+//!
+//! With the virtual Omni the program moves the simulated tool itself; with a real board it asks
+//! on stderr and waits for Enter (at most [`PROMPT_TIMEOUT`]) unless `--yes`.
+
+use std::fmt;
+use std::io::BufRead as _;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use clap::Args;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use nalgebra::Vector3;
+use omni_track::calibrate::{self, Placement, Residual, Sample};
+use omni_track::{Device, Pose, TrackError};
+use protocol::device::{Fault, OmniFrame};
+use protocol::host::CoilCurrents;
+use protocol::{DeviceMessage, HostMessage, MAGNETOMETER_COUNT, StreamDecoder};
+use sim::VirtualOmni;
+
+use crate::board::{Link, LinkError, SimLink, VirtualBoard};
+use crate::omni::{self, DEVICE_TIMEOUT, OmniError};
+use crate::serial::SerialLink;
+
+/// Settling time after a change of the currents or of the tool, before averaging (board time).
+pub const SETTLE: Duration = Duration::from_millis(20);
+/// The command is repeated at least this often, frames or not (the watchdog cuts at 50 ms).
+pub const KEEP_ALIVE: Duration = Duration::from_millis(10);
+/// Longest wait for the user's Enter.
+pub const PROMPT_TIMEOUT: Duration = Duration::from_secs(600);
+/// The tool's reference pose for the moment: the north pole of the sphere's contact shell
+/// (m), the axis pointing at the centre (−z).
+pub const REFERENCE: [f64; 3] = [0.0, 0.0, 0.05];
+/// Where "no tool" puts the virtual Omni's tool: 10 m above the sphere. (The 1.3 A·m² tool
+/// still adds 0.27 µT at 1 m, as much as a sensor's noise; 0.3 nT at 10 m. A user is asked for
+/// 2 m: 34 nT.)
+pub const AWAY: [f64; 3] = [0.0, 0.0, 10.0];
+/// Gauss–Newton iterations of the sensor-placement fit.
+pub const PLACEMENT_ITERATIONS: usize = 20;
+
+/// The tool at the reference point.
+pub fn reference_pose() -> Pose<f64> {
+    on_shell(0.0, 0.0)
+}
+
+/// A pose on the 50 mm contact shell at a polar and azimuth angle (degrees), the axis
+/// pointing at the sphere's centre.
+pub fn on_shell(polar_deg: f64, azimuth_deg: f64) -> Pose<f64> {
+    let (p, a) = (polar_deg.to_radians(), azimuth_deg.to_radians());
+    let direction = Vector3::new(p.sin() * a.cos(), p.sin() * a.sin(), p.cos());
+    Pose {
+        position: direction * REFERENCE[2],
+        axis: -direction,
+    }
+}
+
+/// The known placements of the sensor-placement step: the reference point and six points on
+/// the shell 30° from the pole, 60° apart, each with the axis at the centre.
+pub fn placement_poses() -> Vec<Pose<f64>> {
+    let mut poses = vec![reference_pose()];
+    poses.extend((0..6).map(|k| on_shell(30.0, 60.0 * f64::from(k))));
+    poses
+}
+
+/// The coil current patterns of the coil-map step for a current `i` (A): off, each coil ±i
+/// alone, and four combinations with both signs (so the maps are determined however a sensor
+/// clips). Every pattern comes with its negation, so an error of the current monitors that
+/// depends on the sign (a rounding towards zero) cancels in the fitted background instead of
+/// shifting it.
+pub fn coil_patterns(i: f64) -> Vec<[f64; 3]> {
+    let base = [
+        [i, 0.0, 0.0],
+        [0.0, i, 0.0],
+        [0.0, 0.0, i],
+        [i, i, 0.0],
+        [0.0, i, i],
+        [i, 0.0, i],
+        [i, -i, i],
+    ];
+    let mut out = vec![[0.0; 3]];
+    for p in base {
+        out.push(p);
+        out.push(p.map(|c| -c));
+    }
+    out
+}
+
+/// Why calibrating failed. In every case zero currents were commanded on the way out (if the
+/// link still took bytes).
+#[derive(Debug)]
+pub enum CalibrateError {
+    /// A flag or an input file is unusable (says which and why).
+    Options(String),
+    /// Handshake or configuration failed.
+    Connect(OmniError),
+    /// The board went away.
+    Lost(LinkError),
+    /// The board reported a fault other than a watchdog trip.
+    Fault(String),
+    /// A measurement did not complete in time (says what was missing).
+    Timeout(String),
+    /// A procedure could not determine its unknowns from the measurements.
+    Procedure {
+        /// The step (`background`, `coil maps`, …).
+        step: &'static str,
+        /// What omni-track said.
+        error: TrackError,
+    },
+    /// The tool was not where the step needs it (says what was seen).
+    Placement(String),
+    /// Waiting for the user failed (stdin closed, or no answer in time).
+    Prompt(String),
+    /// Ctrl-C.
+    Interrupted,
+    /// The device file could not be written.
+    Output(String),
+}
+
+impl fmt::Display for CalibrateError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Options(e) => write!(f, "{e}"),
+            Self::Connect(e) => write!(f, "{e}"),
+            Self::Lost(e) => write!(f, "{e}; the coils were commanded off"),
+            Self::Fault(e) => write!(
+                f,
+                "the board reported a fault, the coils were commanded off: {e}"
+            ),
+            Self::Timeout(e) => write!(f, "{e}"),
+            Self::Procedure { step, error } => write!(f, "{step}: {error}"),
+            Self::Placement(e) => write!(f, "{e}"),
+            Self::Prompt(e) => write!(f, "{e}"),
+            Self::Interrupted => write!(f, "interrupted; the coils were commanded off"),
+            Self::Output(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for CalibrateError {}
+
+/// A link `haptics calibrate` can work over: the virtual Omni's links give the board (the
+/// program then moves the simulated tool itself), a serial port does not.
+pub trait CalibrationLink: Link {
+    /// The virtual Omni behind the link, if it is one.
+    fn virtual_omni(&mut self) -> Option<&mut VirtualOmni> {
+        None
+    }
+}
+
+impl CalibrationLink for SimLink<VirtualOmni> {
+    fn virtual_omni(&mut self) -> Option<&mut VirtualOmni> {
+        Some(self.device_mut())
+    }
+}
+
+impl CalibrationLink for SerialLink {}
+
+/// The virtual Omni, not held to the wall clock: waiting for bytes advances the board 1 ms at a
+/// time until it sent something, as fast as this machine computes (`--fast`; tests). The board's
+/// time — which the measurements and its watchdog go by — then runs ahead of the wall clock.
+pub struct FastSimLink {
+    device: VirtualOmni,
+}
+
+/// Most board time one `receive` runs while the board says nothing (µs).
+const FAST_MAX_ADVANCE_US: u64 = 100_000;
+
+impl FastSimLink {
+    /// Wraps `device`.
+    pub fn new(device: VirtualOmni) -> Self {
+        Self { device }
+    }
+
+    /// The board.
+    pub fn device(&self) -> &VirtualOmni {
+        &self.device
+    }
+
+    /// The board, mutable.
+    pub fn device_mut(&mut self) -> &mut VirtualOmni {
+        &mut self.device
+    }
+}
+
+impl Link for FastSimLink {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
+        self.device.write_bytes(bytes);
+        Ok(())
+    }
+
+    fn receive(&mut self, out: &mut Vec<u8>, deadline: Instant) -> Result<(), LinkError> {
+        let before = out.len();
+        self.device.read_bytes(out);
+        let mut advanced = 0;
+        while out.len() == before && advanced < FAST_MAX_ADVANCE_US && Instant::now() < deadline {
+            self.device.advance(1_000);
+            advanced += 1_000;
+            self.device.read_bytes(out);
+        }
+        Ok(())
+    }
+
+    fn name(&self) -> String {
+        "sim (fast)".into()
+    }
+}
+
+impl CalibrationLink for FastSimLink {
+    fn virtual_omni(&mut self) -> Option<&mut VirtualOmni> {
+        Some(&mut self.device)
+    }
+}
+
+/// How a calibration runs.
+#[derive(Clone, Debug)]
+pub struct CalibrateOptions {
+    /// Board time averaged per measurement: the background, each current pattern, each
+    /// placement (s).
+    pub seconds_per_step: f64,
+    /// The coil-map current (A per coil).
+    pub current: f64,
+    /// Also run the sensor-placement step.
+    pub placements: bool,
+    /// Do not wait for Enter before a step (a real board: the tool is already where it must be).
+    pub assume_yes: bool,
+    /// Settling time after each change (board time).
+    pub settle: Duration,
+}
+
+impl Default for CalibrateOptions {
+    /// 0.5 s per measurement, 2 A, no placement step, prompts, 20 ms settling.
+    fn default() -> Self {
+        Self {
+            seconds_per_step: 0.5,
+            current: 2.0,
+            placements: false,
+            assume_yes: false,
+            settle: SETTLE,
+        }
+    }
+}
+
+impl CalibrateOptions {
+    fn validate(&self) -> Result<(), CalibrateError> {
+        if !(self.seconds_per_step.is_finite()
+            && self.seconds_per_step >= 0.01
+            && self.seconds_per_step <= 60.0)
+        {
+            return Err(CalibrateError::Options(format!(
+                "--seconds-per-step {}: must be between 0.01 and 60 s",
+                self.seconds_per_step
+            )));
+        }
+        if !(self.current.is_finite() && self.current > 0.0 && self.current <= 10.0) {
+            return Err(CalibrateError::Options(format!(
+                "--current {}: must be in (0, 10] A",
+                self.current
+            )));
+        }
+        Ok(())
+    }
+
+    /// The board's current limit for this calibration: room above the commanded current so
+    /// the current loop's overshoot does not trip the over-current fault.
+    pub fn current_limit(&self) -> f64 {
+        (self.current * 1.5 + 0.5).min(15.0)
+    }
+}
+
+/// What one step left, as omni-track reports it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepReport {
+    /// `background`, `coil maps`, `tool moment`, `sensor placement`.
+    pub step: &'static str,
+    /// RMS measurement − model before and after (T), and the samples used.
+    pub residual: Residual<f64>,
+    /// Frames averaged in the step.
+    pub frames: usize,
+}
+
+impl StepReport {
+    /// The one-line report: `background: RMS 12.345 µT → 0.321 µT (1 sample, 500 frames)`.
+    pub fn line(&self) -> String {
+        format!(
+            "{}: RMS {:.3} µT → {:.3} µT ({} sample{}, {} frames)",
+            self.step,
+            self.residual.rms_before * 1e6,
+            self.residual.rms_after * 1e6,
+            self.residual.samples,
+            if self.residual.samples == 1 { "" } else { "s" },
+            self.frames
+        )
+    }
+
+    /// As JSON (µT).
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "step": self.step,
+            "rms_before_ut": self.residual.rms_before * 1e6,
+            "rms_after_ut": self.residual.rms_after * 1e6,
+            "samples": self.residual.samples,
+            "frames": self.frames,
+        })
+    }
+}
+
+/// A finished calibration.
+#[derive(Clone, Debug)]
+pub struct Calibration {
+    /// The calibrated device model.
+    pub device: Device<f64>,
+    /// One report per step run.
+    pub steps: Vec<StepReport>,
+    /// True when zero currents were commanded at the end.
+    pub safe_state_commanded: bool,
+    /// Watchdog trips the board reported (each cleared; a measurement it cut was repeated).
+    pub watchdog_trips: u32,
+}
+
+/// The frames of one measurement, after settling.
+#[derive(Clone, Debug, Default)]
+pub struct Measurement {
+    /// Readings (T, sensor frames) and measured coil currents (A), one per frame.
+    pub samples: Vec<Sample<f64>>,
+    /// The overflow flags of each frame (sensor, axis).
+    pub overflow: Vec<[[bool; 3]; MAGNETOMETER_COUNT]>,
+    /// The board time of each frame (s).
+    pub times: Vec<f64>,
+}
+
+impl Measurement {
+    /// Per sensor and axis: did any frame clip?
+    pub fn clipped(&self) -> [[bool; 3]; MAGNETOMETER_COUNT] {
+        let mut any = [[false; 3]; MAGNETOMETER_COUNT];
+        for flags in &self.overflow {
+            for (a, f) in any.iter_mut().zip(flags) {
+                for k in 0..3 {
+                    a[k] |= f[k];
+                }
+            }
+        }
+        any
+    }
+
+    /// The mean reading and current. An axis that clipped in any frame is set to
+    /// `±clip_to` (its sign), so a procedure that leaves out readings at full scale leaves it
+    /// out rather than averaging clipped and unclipped values.
+    pub fn mean(&self, clip_to: f64) -> Sample<f64> {
+        let n = self.samples.len().max(1) as f64;
+        let mut readings = [Vector3::zeros(); MAGNETOMETER_COUNT];
+        let mut currents = Vector3::zeros();
+        for s in &self.samples {
+            for (r, x) in readings.iter_mut().zip(&s.readings) {
+                *r += x;
+            }
+            currents += s.currents;
+        }
+        let clipped = self.clipped();
+        for (r, c) in readings.iter_mut().zip(clipped) {
+            *r /= n;
+            for k in 0..3 {
+                if c[k] {
+                    r[k] = clip_to.copysign(r[k]);
+                }
+            }
+        }
+        Sample::new(&readings, currents / n)
+    }
+}
+
+/// A connection to an Omni for calibrating: repeats the coil command with every batch of
+/// frames, clears watchdog trips, ends on any other fault, and commands zero currents when it
+/// is finished or dropped.
+pub struct Session<'a, L: Link> {
+    link: &'a mut L,
+    stop: Option<&'a AtomicBool>,
+    decoder: StreamDecoder<DeviceMessage>,
+    bytes: Vec<u8>,
+    seq: u32,
+    currents: [f64; 3],
+    last_sent: Instant,
+    last_frame_at: Instant,
+    watchdog_trips: u32,
+    safe: bool,
+}
+
+impl<'a, L: Link> Session<'a, L> {
+    /// Handshakes and configures the board as the Omni loop does (`omni::connect`, ±16 G at
+    /// 1 kHz) with `current_limit` (A).
+    pub fn connect(
+        link: &'a mut L,
+        current_limit: f64,
+        stop: Option<&'a AtomicBool>,
+    ) -> Result<Self, CalibrateError> {
+        omni::connect(link, current_limit).map_err(CalibrateError::Connect)?;
+        let now = Instant::now();
+        let mut session = Self {
+            link,
+            stop,
+            decoder: StreamDecoder::new(),
+            bytes: Vec::with_capacity(4096),
+            seq: 0,
+            currents: [0.0; 3],
+            last_sent: now,
+            last_frame_at: now,
+            watchdog_trips: 0,
+            safe: false,
+        };
+        session.command([0.0; 3])?;
+        Ok(session)
+    }
+
+    /// The link (to move the virtual Omni's tool).
+    pub fn link(&mut self) -> &mut L {
+        self.link
+    }
+
+    /// Watchdog trips seen (and cleared) so far.
+    pub fn watchdog_trips(&self) -> u32 {
+        self.watchdog_trips
+    }
+
+    /// Commands `currents` (A) now and from then on.
+    pub fn command(&mut self, currents: [f64; 3]) -> Result<(), CalibrateError> {
+        self.currents = currents;
+        self.resend()
+    }
+
+    fn resend(&mut self) -> Result<(), CalibrateError> {
+        self.seq = self.seq.wrapping_add(1);
+        let message = HostMessage::SetCoilCurrents(CoilCurrents {
+            seq: self.seq,
+            currents: self.currents.map(|c| c as f32),
+        });
+        omni::send(self.link, &message).map_err(CalibrateError::Lost)?;
+        self.last_sent = Instant::now();
+        self.safe = false;
+        Ok(())
+    }
+
+    /// Waits up to 5 ms for bytes, returns the frames that came and whether the watchdog
+    /// tripped; repeats the command after any frame or [`KEEP_ALIVE`].
+    fn pump(&mut self, frames: &mut Vec<OmniFrame>) -> Result<bool, CalibrateError> {
+        if self.stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            return Err(CalibrateError::Interrupted);
+        }
+        self.bytes.clear();
+        let deadline = Instant::now() + Duration::from_millis(5);
+        self.link
+            .receive(&mut self.bytes, deadline)
+            .map_err(CalibrateError::Lost)?;
+        let now = Instant::now();
+        let mut tripped = false;
+        let before = frames.len();
+        for m in self.decoder.feed(&self.bytes) {
+            match m {
+                Ok(DeviceMessage::OmniFrame(f)) => frames.push(f),
+                Ok(DeviceMessage::Fault(report)) => {
+                    if matches!(report.fault, Fault::Watchdog { .. }) {
+                        tripped = true;
+                    } else {
+                        return Err(CalibrateError::Fault(format!("{:?}", report.fault)));
+                    }
+                }
+                _ => {}
+            }
+        }
+        if tripped {
+            self.watchdog_trips += 1;
+            omni::send(self.link, &HostMessage::ClearFault).map_err(CalibrateError::Lost)?;
+        }
+        if frames.len() > before {
+            self.last_frame_at = now;
+        } else if now.duration_since(self.last_frame_at) > DEVICE_TIMEOUT {
+            return Err(CalibrateError::Lost(LinkError::Lost {
+                link: self.link.name(),
+                reason: format!(
+                    "no sensor frame for {} ms",
+                    now.duration_since(self.last_frame_at).as_millis()
+                ),
+            }));
+        }
+        if frames.len() > before || now.duration_since(self.last_sent) >= KEEP_ALIVE {
+            self.resend()?;
+        }
+        Ok(tripped)
+    }
+
+    /// Keeps the board fed (the current command repeated) until `done` says so or `deadline`.
+    pub fn hold(
+        &mut self,
+        deadline: Instant,
+        mut done: impl FnMut() -> Result<bool, CalibrateError>,
+    ) -> Result<(), CalibrateError> {
+        let mut frames = Vec::new();
+        loop {
+            if done()? {
+                return Ok(());
+            }
+            if Instant::now() >= deadline {
+                return Err(CalibrateError::Timeout(
+                    "gave up waiting (the deadline passed)".into(),
+                ));
+            }
+            frames.clear();
+            self.pump(&mut frames)?;
+        }
+    }
+
+    /// Commands `currents`, waits `settle` of board time after the first frame that follows,
+    /// then collects the frames of `duration` of board time. `progress(done, total)` gets board
+    /// µs. A watchdog trip (the coils were cut) restarts the measurement, at most 3 times.
+    pub fn measure(
+        &mut self,
+        currents: [f64; 3],
+        settle: Duration,
+        duration: Duration,
+        progress: &mut dyn FnMut(u64, u64),
+    ) -> Result<Measurement, CalibrateError> {
+        let settle_us = u64::try_from(settle.as_micros()).unwrap_or(u64::MAX);
+        let duration_us = u64::try_from(duration.as_micros()).unwrap_or(u64::MAX);
+        let total_us = settle_us.saturating_add(duration_us);
+        let wall = (settle + duration) * 5 + Duration::from_secs(2);
+        let deadline = Instant::now() + wall;
+        self.command(currents)?;
+        let mut out = Measurement::default();
+        let mut first_us: Option<u64> = None;
+        let mut restarts = 0;
+        let mut frames = Vec::new();
+        loop {
+            frames.clear();
+            if self.pump(&mut frames)? {
+                if restarts >= 3 {
+                    return Err(CalibrateError::Timeout(format!(
+                        "the board's watchdog tripped {} times during a measurement: this host is too slow",
+                        restarts + 1
+                    )));
+                }
+                restarts += 1;
+                out = Measurement::default();
+                first_us = None;
+                self.resend()?;
+                continue;
+            }
+            for f in &frames {
+                let start = *first_us.get_or_insert(f.timestamp_us);
+                let since = f.timestamp_us.saturating_sub(start);
+                if since >= total_us {
+                    progress(total_us, total_us);
+                    if out.samples.is_empty() {
+                        return Err(CalibrateError::Timeout(
+                            "a measurement got no frame after settling".into(),
+                        ));
+                    }
+                    return Ok(out);
+                }
+                progress(since, total_us);
+                if since >= settle_us {
+                    let (field, overflow) = omni::readings(f);
+                    let measured = Vector3::from(f.coils.map(|c| f64::from(c.current)));
+                    out.samples.push(Sample::new(&field, measured));
+                    out.overflow.push(overflow);
+                    out.times.push(f.timestamp_us as f64 * 1e-6);
+                }
+            }
+            if Instant::now() >= deadline {
+                return Err(CalibrateError::Timeout(format!(
+                    "{}: a {:.3} s measurement did not complete in {:.1} s of wall time ({} frames)",
+                    self.link.name(),
+                    (settle + duration).as_secs_f64(),
+                    wall.as_secs_f64(),
+                    out.samples.len()
+                )));
+            }
+        }
+    }
+
+    /// Commands zero currents (the safe state); true if the link took it.
+    pub fn finish(mut self) -> bool {
+        self.safe_state()
+    }
+
+    fn safe_state(&mut self) -> bool {
+        self.seq = self.seq.wrapping_add(1);
+        self.currents = [0.0; 3];
+        self.safe = omni::send_safe(self.link, self.seq).is_ok();
+        self.safe
+    }
+}
+
+impl<L: Link> Drop for Session<'_, L> {
+    fn drop(&mut self) {
+        if !self.safe {
+            self.safe_state();
+        }
+    }
+}
+
+/// Where a step needs the tool.
+#[derive(Clone, Copy, Debug)]
+enum ToolPlace {
+    Away,
+    At(Pose<f64>),
+}
+
+/// Answers to the prompts: a thread reading stdin lines, started at the first prompt.
+struct Stdin {
+    lines: Option<mpsc::Receiver<()>>,
+}
+
+impl Stdin {
+    fn receiver(&mut self) -> &mpsc::Receiver<()> {
+        self.lines.get_or_insert_with(|| {
+            let (tx, rx) = mpsc::channel();
+            std::thread::spawn(move || {
+                let stdin = std::io::stdin();
+                for line in stdin.lock().lines() {
+                    if line.is_err() || tx.send(()).is_err() {
+                        break;
+                    }
+                }
+            });
+            rx
+        })
+    }
+}
+
+fn mm(v: &Vector3<f64>) -> String {
+    format!("({:.1}, {:.1}, {:.1}) mm", v.x * 1e3, v.y * 1e3, v.z * 1e3)
+}
+
+/// Gets the tool where `place` says: moves the virtual Omni's tool, or asks the user.
+fn place_tool<L: CalibrationLink>(
+    session: &mut Session<'_, L>,
+    place: ToolPlace,
+    options: &CalibrateOptions,
+    stdin: &mut Stdin,
+    say: &mut dyn FnMut(&str),
+) -> Result<(), CalibrateError> {
+    let (pose, ask) = match place {
+        ToolPlace::Away => (
+            Pose {
+                position: Vector3::from(AWAY),
+                axis: -Vector3::z(),
+            },
+            "remove the tool: put it at least 2 m from the Omni".to_string(),
+        ),
+        ToolPlace::At(p) => (
+            p,
+            format!(
+                "place the tool at {} with its axis pointing at the sphere's centre",
+                mm(&p.position)
+            ),
+        ),
+    };
+    if let Some(board) = session.link().virtual_omni() {
+        board.detach_hand();
+        board.set_tool(pose.position, pose.axis);
+        say(&format!(
+            "sim: moved the simulated tool to {} (instead of: {ask})",
+            mm(&pose.position)
+        ));
+        return Ok(());
+    }
+    if options.assume_yes {
+        say(&format!("{ask} (--yes: not waiting)"));
+        return Ok(());
+    }
+    say(&format!("{ask}, then press Enter"));
+    let rx = stdin.receiver();
+    // An Enter typed ahead (during the previous step) does not answer this prompt.
+    while rx.try_recv().is_ok() {}
+    let deadline = Instant::now() + PROMPT_TIMEOUT;
+    session
+        .hold(deadline, || match rx.try_recv() {
+            Ok(()) => Ok(true),
+            Err(mpsc::TryRecvError::Empty) => Ok(false),
+            Err(mpsc::TryRecvError::Disconnected) => Err(CalibrateError::Prompt(
+                "stdin closed before Enter: pass --yes to run without prompts".into(),
+            )),
+        })
+        .map_err(|e| match e {
+            CalibrateError::Timeout(_) => {
+                CalibrateError::Prompt(format!("no Enter within {} s", PROMPT_TIMEOUT.as_secs()))
+            }
+            e => e,
+        })
+}
+
+/// A progress bar on stderr over `total` ms of board time (hidden when stderr is not a
+/// terminal).
+fn bar(label: String, total_ms: u64) -> ProgressBar {
+    let bar = ProgressBar::with_draw_target(Some(total_ms), ProgressDrawTarget::stderr());
+    // Fits 80 columns: 16 + 23 + 15 + 23.
+    let style = ProgressStyle::with_template("{prefix:>16} [{bar:20}] {pos:>5}/{len:<5} ms {msg}")
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> ");
+    bar.set_style(style);
+    bar.set_prefix(label);
+    bar
+}
+
+/// Runs the measurements of one step under one progress bar.
+fn measure_all<L: Link>(
+    session: &mut Session<'_, L>,
+    label: String,
+    patterns: &[[f64; 3]],
+    options: &CalibrateOptions,
+) -> Result<Vec<Measurement>, CalibrateError> {
+    let duration = Duration::from_secs_f64(options.seconds_per_step);
+    let each_ms = u64::try_from((options.settle + duration).as_millis()).unwrap_or(u64::MAX);
+    let bar = bar(label, each_ms.saturating_mul(patterns.len() as u64));
+    let mut out = Vec::with_capacity(patterns.len());
+    for (k, &currents) in patterns.iter().enumerate() {
+        bar.set_message(format!(
+            "I {:+.2} {:+.2} {:+.2} A",
+            currents[0], currents[1], currents[2]
+        ));
+        let offset = each_ms.saturating_mul(k as u64);
+        let result = session.measure(currents, options.settle, duration, &mut |done, _| {
+            bar.set_position(offset + done / 1000);
+        });
+        match result {
+            Ok(m) => out.push(m),
+            Err(e) => {
+                bar.abandon();
+                return Err(e);
+            }
+        }
+    }
+    bar.finish_and_clear();
+    Ok(out)
+}
+
+fn clipped_axes(m: &Measurement) -> Vec<String> {
+    let mut out = Vec::new();
+    for (i, c) in m.clipped().iter().enumerate() {
+        for (k, axis) in ["x", "y", "z"].iter().enumerate() {
+            if c[k] {
+                out.push(format!("sensor {i} {axis}"));
+            }
+        }
+    }
+    out
+}
+
+/// A placement's measurement: refused when a sensor clipped (the tool is too close to it).
+fn placement(m: &Measurement, pose: Pose<f64>) -> Result<Placement<f64>, CalibrateError> {
+    let clipped = clipped_axes(m);
+    if !clipped.is_empty() {
+        return Err(CalibrateError::Placement(format!(
+            "with the tool at {} these readings clipped: {}; is the tool where it should be?",
+            mm(&pose.position),
+            clipped.join(", ")
+        )));
+    }
+    Ok(Placement {
+        sample: m.mean(f64::INFINITY),
+        pose,
+    })
+}
+
+/// Calibrates the Omni behind `link`, starting from the model `start` (e.g. the Omni-v2 design,
+/// [`omni::device_model`]), and returns the calibrated model with a report per step. `say`
+/// gets the prompts, what the program does with the virtual tool, and the residual lines.
+pub fn calibrate<L: CalibrationLink>(
+    link: &mut L,
+    start: Device<f64>,
+    options: &CalibrateOptions,
+    stop: Option<&AtomicBool>,
+    say: &mut dyn FnMut(&str),
+) -> Result<Calibration, CalibrateError> {
+    options.validate()?;
+    if start.len() != MAGNETOMETER_COUNT {
+        return Err(CalibrateError::Options(format!(
+            "the starting model has {} sensors, the Omni has {MAGNETOMETER_COUNT}",
+            start.len()
+        )));
+    }
+    let mut device = start;
+    let mut steps = Vec::new();
+    let mut stdin = Stdin { lines: None };
+    let mut session = Session::connect(link, options.current_limit(), stop)?;
+    let mut report = |r: StepReport, say: &mut dyn FnMut(&str)| {
+        say(&r.line());
+        steps.push(r);
+    };
+    let fail =
+        |step: &'static str| move |error: TrackError| CalibrateError::Procedure { step, error };
+
+    // a. Background.
+    place_tool(&mut session, ToolPlace::Away, options, &mut stdin, say)?;
+    let m = measure_all(&mut session, "background".into(), &[[0.0; 3]], options)?;
+    let frames = m.iter().map(|m| m.samples.len()).sum();
+    let samples: Vec<Sample<f64>> = m.into_iter().flat_map(|m| m.samples).collect();
+    let r = calibrate::background(&mut device, &samples, true).map_err(fail("background"))?;
+    report(
+        StepReport {
+            step: "background",
+            residual: r,
+            frames,
+        },
+        say,
+    );
+
+    // b. Coil maps (the tool still away).
+    let patterns = coil_patterns(options.current);
+    let m = measure_all(&mut session, "coil maps".into(), &patterns, options)?;
+    let clipped: Vec<String> = m.iter().flat_map(clipped_axes).collect();
+    if !clipped.is_empty() {
+        say(&format!(
+            "coil maps: {} clipped readings left out (lower --current to keep them)",
+            clipped.len()
+        ));
+    }
+    let frames = m.iter().map(|m| m.samples.len()).sum();
+    let means: Vec<Sample<f64>> = m.iter().map(|m| m.mean(device.full_scale)).collect();
+    let r = calibrate::coil_maps(&mut device, &means).map_err(fail("coil maps"))?;
+    report(
+        StepReport {
+            step: "coil maps",
+            residual: r,
+            frames,
+        },
+        say,
+    );
+
+    // c. Tool moment at the reference point.
+    let pose = reference_pose();
+    place_tool(&mut session, ToolPlace::At(pose), options, &mut stdin, say)?;
+    let m = measure_all(&mut session, "tool moment".into(), &[[0.0; 3]], options)?;
+    let frames = m.iter().map(|m| m.samples.len()).sum();
+    let placements = m
+        .iter()
+        .map(|m| placement(m, pose))
+        .collect::<Result<Vec<_>, _>>()?;
+    let r = calibrate::tool_moment(&mut device, &placements).map_err(fail("tool moment"))?;
+    report(
+        StepReport {
+            step: "tool moment",
+            residual: r,
+            frames,
+        },
+        say,
+    );
+
+    // d. Sensor placement (optional).
+    if options.placements {
+        let mut placements = Vec::new();
+        let mut frames = 0;
+        let poses = placement_poses();
+        for (k, &pose) in poses.iter().enumerate() {
+            place_tool(&mut session, ToolPlace::At(pose), options, &mut stdin, say)?;
+            let label = format!("placement {}/{}", k + 1, poses.len());
+            let m = measure_all(&mut session, label, &[[0.0; 3]], options)?;
+            for m in &m {
+                frames += m.samples.len();
+                placements.push(placement(m, pose)?);
+            }
+        }
+        let r = calibrate::sensor_placement(&mut device, &placements, PLACEMENT_ITERATIONS)
+            .map_err(fail("sensor placement"))?;
+        report(
+            StepReport {
+                step: "sensor placement",
+                residual: r,
+                frames,
+            },
+            say,
+        );
+    }
+
+    device.validate().map_err(|e| CalibrateError::Procedure {
+        step: "the calibrated model",
+        error: e,
+    })?;
+    let watchdog_trips = session.watchdog_trips();
+    let safe_state_commanded = session.finish();
+    Ok(Calibration {
+        device,
+        steps,
+        safe_state_commanded,
+        watchdog_trips,
+    })
+}
+
+/// `haptics calibrate` flags.
+#[derive(Args, Debug, Clone)]
+pub struct CalibrateArgs {
+    /// The board: `sim` (the virtual Omni-v2; the program moves its tool itself) or a serial
+    /// port (`/dev/ttyACM0`; you move the tool when asked).
+    #[arg(long, default_value = "sim")]
+    pub device: String,
+    /// Where to write the calibrated model (omni-track DEVICE.json).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The model to start from (DEVICE.json). Default: the Omni-v2 design.
+    #[arg(long)]
+    pub start: Option<PathBuf>,
+    /// Board time averaged per measurement (the background, each coil current pattern, each
+    /// placement), s.
+    #[arg(long, default_value_t = 0.5)]
+    pub seconds_per_step: f64,
+    /// The coil-map current per coil (A).
+    #[arg(long, default_value_t = 2.0)]
+    pub current: f64,
+    /// Also fit the sensors' positions and rotations from seven known tool placements.
+    #[arg(long)]
+    pub placements: bool,
+    /// Do not wait for Enter before each step (the tool is already where the step needs it).
+    #[arg(long)]
+    pub yes: bool,
+    /// `--device sim` only: run the virtual board as fast as this machine computes instead of
+    /// in real time.
+    #[arg(long)]
+    pub fast: bool,
+    /// The virtual board's seed (`--device sim`).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+/// The output file, checked before connecting: created if missing (and removed again if the
+/// calibration fails), so an unwritable path fails before the board is touched.
+struct OutFile {
+    path: PathBuf,
+    created: bool,
+    done: bool,
+}
+
+impl OutFile {
+    fn check(path: &std::path::Path) -> Result<Self, String> {
+        let existed = path.exists();
+        std::fs::OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(path)
+            .map_err(|e| format!("--out {}: cannot write: {e}", path.display()))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            created: !existed,
+            done: false,
+        })
+    }
+
+    fn write(&mut self, text: &str) -> Result<(), String> {
+        std::fs::write(&self.path, text)
+            .map_err(|e| format!("--out {}: cannot write: {e}", self.path.display()))?;
+        self.done = true;
+        Ok(())
+    }
+}
+
+impl Drop for OutFile {
+    fn drop(&mut self) {
+        if self.created && !self.done {
+            let _ = std::fs::remove_file(&self.path);
+        }
+    }
+}
+
+/// Runs `haptics calibrate`; the summary (JSON, for stdout) or what went wrong. Residual lines,
+/// prompts and progress bars go to stderr.
+pub fn run_cli(args: &CalibrateArgs, stop: &AtomicBool) -> Result<serde_json::Value, String> {
+    let options = CalibrateOptions {
+        seconds_per_step: args.seconds_per_step,
+        current: args.current,
+        placements: args.placements,
+        assume_yes: args.yes,
+        settle: SETTLE,
+    };
+    options.validate().map_err(|e| e.to_string())?;
+    if args.fast && args.device != "sim" {
+        return Err(format!(
+            "--fast: only with --device sim (the board {} runs in real time)",
+            args.device
+        ));
+    }
+    let start = match &args.start {
+        Some(path) => std::fs::read_to_string(path)
+            .map_err(|e| e.to_string())
+            .and_then(|t| omni_track::io::parse_device(&t).map_err(|e| e.to_string()))
+            .map_err(|e| format!("--start {}: {e}", path.display()))?,
+        None => omni::device_model(&sim::OmniSimConfig::omni_v2())?,
+    };
+    let mut out = OutFile::check(&args.out)?;
+    let mut say = |line: &str| eprintln!("{line}");
+    let result = if args.device == "sim" {
+        let board = omni::virtual_omni(args.seed)?;
+        if args.fast {
+            calibrate(
+                &mut FastSimLink::new(board),
+                start,
+                &options,
+                Some(stop),
+                &mut say,
+            )
+        } else {
+            calibrate(
+                &mut SimLink::new(board),
+                start,
+                &options,
+                Some(stop),
+                &mut say,
+            )
+        }
+    } else {
+        let mut link = SerialLink::open(&args.device).map_err(|e| format!("--device {e}"))?;
+        calibrate(&mut link, start, &options, Some(stop), &mut say)
+    };
+    let calibration = result.map_err(|e| e.to_string())?;
+    out.write(&omni_track::io::device_to_json(&calibration.device))?;
+    eprintln!("wrote {}", args.out.display());
+    Ok(serde_json::json!({
+        "out": args.out.display().to_string(),
+        "device": args.device,
+        "steps": calibration.steps.iter().map(StepReport::to_json).collect::<Vec<_>>(),
+        "tool_moment_am2": calibration.device.tool_moment,
+        "safe_state_commanded": calibration.safe_state_commanded,
+        "watchdog_trips": calibration.watchdog_trips,
+    }))
+}
