@@ -19,9 +19,11 @@ def omni_checks(s: dict[str, Any], strict: bool) -> dict[str, bool]:
     p99_us, misses, error_mm = (200.0, 0.01, 1.0) if strict else (1000.0, 0.05, 2.0)
     return {
         "1 kHz sensor loop (≥ 950 Hz)": s["frame_rate_hz"] >= 950.0,
-        f"frame-to-command latency p99 ≤ {p99_us:.0f} µs": s["latency_us_p99"] <= p99_us,
+        f"frame-to-command latency p99 ≤ {p99_us:.0f} µs": s["latency_us_p99"]
+        <= p99_us,
         f"deadline misses ≤ {misses:.0%}": s["deadline_misses"] <= misses * s["frames"],
-        f"median tracking error ≤ {error_mm} mm": s["tracking_error_mm_median"] <= error_mm,
+        f"median tracking error ≤ {error_mm} mm": s["tracking_error_mm_median"]
+        <= error_mm,
         "no corrupted frames": s["bad_frames"] == 0,
         "no board fault besides watchdog trips": s["faults"] == s["watchdog_trips"],
         "safe state commanded on exit": s["safe_state_commanded"] is True,
@@ -46,7 +48,9 @@ def magpen_checks(s: dict[str, Any], strict: bool) -> dict[str, bool]:
 def main() -> int:
     strict = "--strict" in sys.argv[1:]
     s = json.load(sys.stdin)
-    checks = omni_checks(s, strict) if "frame_rate_hz" in s else magpen_checks(s, strict)
+    checks = (
+        omni_checks(s, strict) if "frame_rate_hz" in s else magpen_checks(s, strict)
+    )
     failed = [name for name, ok in checks.items() if not ok]
     print(json.dumps(s, sort_keys=True))
     for name in failed:

@@ -14,6 +14,8 @@ pub mod board;
 pub mod calibrate;
 pub mod connect;
 pub mod devices;
+pub mod echo;
+pub mod ipc;
 pub mod magpen;
 pub mod omni;
 pub mod record;

@@ -48,6 +48,9 @@ pub struct MagPenOptions {
     pub status_every: Option<f64>,
     /// Record every stage to this MCAP file.
     pub record: Option<std::path::PathBuf>,
+    /// Publish every stage on the IPC topics under this root (and take references from
+    /// `ROOT/magpen/reference`); `None`: no IPC.
+    pub ipc_root: Option<String>,
 }
 
 /// Why the loop could not run.
@@ -63,6 +66,8 @@ pub enum HostError {
     OutsideTravel,
     /// The recording could not be created.
     Record(RecordError),
+    /// The IPC topics could not be opened.
+    Ipc(crate::ipc::IpcError),
     /// The board reported a fault other than a watchdog trip; the loop ended in the safe
     /// state (the figures so far are attached).
     Fault(String, Box<LoopStats>),
@@ -76,6 +81,10 @@ impl fmt::Display for HostError {
             Self::Hand(e) => write!(f, "simulated user: {e}"),
             Self::OutsideTravel => f.write_str("the reference leaves the stage travel"),
             Self::Record(e) => write!(f, "--record: {e}"),
+            Self::Ipc(e) => write!(
+                f,
+                "IPC: {e} (another haptics on this root? --no-ipc runs without)"
+            ),
             Self::Fault(report, _) => write!(
                 f,
                 "the board reported a fault, stopped in the safe state: {report}"
@@ -127,6 +136,10 @@ pub struct LoopStats {
     pub recorded: u64,
     /// The recording's first write error (recording stops there; the loop goes on).
     pub record_error: Option<String>,
+    /// References received over IPC and put in force.
+    pub references: u64,
+    /// Samples the IPC topics could not deliver.
+    pub ipc_dropped: u64,
 }
 
 /// Percentile of a copy (the stats keep their order).
@@ -168,6 +181,8 @@ impl LoopStats {
             "last_fault": self.last_fault,
             "recorded_messages": self.recorded,
             "record_error": self.record_error,
+            "references_received": self.references,
+            "ipc_dropped": self.ipc_dropped,
         })
     }
 }
@@ -184,6 +199,24 @@ fn record(
         if let Err(e) = write(r) {
             stats.record_error = Some(e.to_string());
             *recorder = None;
+        }
+    }
+}
+
+/// IPC bookkeeping of one run.
+#[derive(Debug, Default)]
+struct Publishing {
+    /// Seq numbers of the topics' samples are stamped by the publishers; this counts what
+    /// the loop refused.
+    rejected_references: u64,
+    /// The first publish error (counted by the publisher too; the loop goes on).
+    error: Option<String>,
+}
+
+impl Publishing {
+    fn check(&mut self, r: Result<u64, crate::ipc::IpcError>) {
+        if let Err(e) = r {
+            self.error.get_or_insert_with(|| e.to_string());
         }
     }
 }
@@ -213,8 +246,9 @@ pub fn run_sim(
     );
     let cfg = setup.mpcc;
     let limits = cfg.limits;
-    let path = &options.path;
-    if !mpcc::eval::within_travel(path, &limits) {
+    // The reference in force: `--path`/`--shape`, replaced whenever another process sends one.
+    let mut path = options.path.clone();
+    if !mpcc::eval::within_travel(&path, &limits) {
         return Err(HostError::OutsideTravel);
     }
     let device = mpcc::eval::virtual_board()
@@ -230,6 +264,19 @@ pub fn run_sim(
     let reference = path.resample(5e-4);
     let intended: Vec<[f64; 2]> = reference.iter().map(|p| [p.x, p.y]).collect();
 
+    let topics = match &options.ipc_root {
+        Some(root) => Some(
+            crate::ipc::Bus::new(root)
+                .and_then(|b| {
+                    let t = crate::ipc::MagPenTopics::open(&b)?;
+                    Ok((b, t))
+                })
+                .map_err(HostError::Ipc)?,
+        ),
+        None => None,
+    };
+    let mut topics = topics.map(|(bus, t)| (bus, t, Publishing::default()));
+    let mut plan_stages = Vec::new();
     let mut recorder = match &options.record {
         Some(file) => Some(MagPenRecorder::create(file).map_err(HostError::Record)?),
         None => None,
@@ -285,6 +332,19 @@ pub fn run_sim(
                 let t = s.time_us.saturating_sub(t0_us) as f64 * 1e-6;
                 let p = Vector2::new(s.position_m[0], s.position_m[1]);
                 filter.update(t, p);
+                if let Some((_, topics, pubs)) = topics.as_mut() {
+                    let mut m = protocol::ipc::MagPenPenSample::ZERO;
+                    let age_ns = device_now_us.saturating_sub(s.time_us) * 1_000;
+                    m.t_ns = crate::ipc::monotonic_ns().saturating_sub(age_ns);
+                    m.position = [p.x, p.y];
+                    let (fp, fv) = filter
+                        .estimate()
+                        .map_or(([p.x, p.y], [0.0; 2]), |(q, v)| ([q.x, q.y], [v.x, v.y]));
+                    m.filtered_position = fp;
+                    m.velocity = fv;
+                    m.contact = 1;
+                    pubs.check(topics.publish_pen(&m));
+                }
                 record(&mut recorder, &mut stats, |r| {
                     // The sample's own time: now minus its age on the device clock.
                     let age_ns = device_now_us.saturating_sub(s.time_us) * 1_000;
@@ -309,12 +369,28 @@ pub fn run_sim(
             let (stage_p, stage_v) = stage.map_or((path.start(), Vector2::zeros()), |s| {
                 (s.position, s.velocity)
             });
+            // A new reference from another process (a moved ruler, a new curve) takes effect
+            // before this step's plan.
+            if let Some((_, t, pubs)) = topics.as_mut()
+                && let Ok(Some(r)) = t.take_reference()
+            {
+                let points: Vec<Vector2<f64>> =
+                    r.points.iter().map(|p| Vector2::new(p[0], p[1])).collect();
+                match mpcc::path::Path::from_points(&points, r.closed) {
+                    Ok(new) if mpcc::eval::within_travel(&new, &limits) => {
+                        controller.replace_reference(&path, &new);
+                        path = new;
+                        stats.references += 1;
+                    }
+                    _ => pubs.rejected_references += 1,
+                }
+            }
             let obs = Observation {
                 time,
                 pen: &filter,
                 stage_position: stage_p,
                 stage_velocity: stage_v,
-                path,
+                path: &path,
             };
             // Plan every `dt` of device time (robust to a late tick); in between, slide along
             // the plan.
@@ -327,6 +403,20 @@ pub fn run_sim(
                 }
                 stats.plans += 1;
                 stats.solve_failures += u64::from(info.failed);
+                if let Some((_, topics, pubs)) = topics.as_mut() {
+                    controller.plan(&mut plan_stages);
+                    let mut m = protocol::ipc::MagPenPlanSample::ZERO;
+                    m.t_ns = crate::ipc::monotonic_ns();
+                    let n = plan_stages.len().min(protocol::ipc::PLAN_MAX);
+                    for (k, st) in plan_stages.iter().take(n).enumerate() {
+                        m.magnet[k] = [st.magnet.x, st.magnet.y];
+                        m.pen[k] = [st.pen.x, st.pen.y];
+                        m.theta[k] = st.theta;
+                        m.intensity[k] = st.intensity;
+                    }
+                    m.len = u32::try_from(n).unwrap_or(0);
+                    pubs.check(topics.publish_plan(&m));
+                }
                 last_plan = Some(time);
                 command
             } else {
@@ -347,6 +437,34 @@ pub fn run_sim(
             }
             stats.control_steps += 1;
             let compute_ms = compute.as_secs_f64() * 1e3;
+            if let Some((bus, topics, pubs)) = topics.as_mut() {
+                let mut m = protocol::ipc::MagPenCommandSample::ZERO;
+                m.t_ns = crate::ipc::monotonic_ns();
+                m.stage_position = [command.position.x, command.position.y];
+                m.stage_velocity = [command.velocity.x, command.velocity.y];
+                m.intensity = command.intensity;
+                m.compute_ns = u64::try_from(compute.as_nanos()).unwrap_or(u64::MAX);
+                m.planned = u8::from(planning);
+                pubs.check(topics.publish_command(&m));
+                if stats.control_steps % 50 == 0 {
+                    let live_s = (live + stroke_start.elapsed()).as_secs_f64().max(1e-9);
+                    let mut st = protocol::ipc::MagPenStatusSample::ZERO;
+                    st.t_ns = m.t_ns;
+                    st.loop_hz = stats.control_steps as f64 / live_s;
+                    st.plan_hz = stats.plans as f64 / live_s;
+                    st.pen_hz = stats.pen_samples as f64 / live_s;
+                    st.compute_p50_us = stats.compute_ms(50.0) * 1e3;
+                    st.compute_p99_us = stats.compute_ms(99.0) * 1e3;
+                    st.compute_max_us = stats.compute_ms(100.0) * 1e3;
+                    st.deadline_misses = stats.deadline_misses;
+                    st.solve_failures = stats.solve_failures;
+                    st.faults = link.counters().faults;
+                    st.ipc_dropped = topics.ipc_dropped();
+                    pubs.check(topics.publish_status(&st));
+                    // Forget subscribers killed with SIGKILL (they would count as drops).
+                    bus.cleanup_dead_nodes();
+                }
+            }
             record(&mut recorder, &mut stats, |r| {
                 let ns = r.now_ns();
                 r.command(ns, &command, planning, compute_ms)?;
@@ -417,6 +535,12 @@ pub fn run_sim(
     stats.faults = c.faults;
     stats.last_fault = link.last_fault().map(|f| format!("{f:?}"));
     stats.dropped_us = pacer.dropped_us();
+    if let Some((_, topics, pubs)) = &topics {
+        stats.ipc_dropped = topics.ipc_dropped();
+        if let Some(e) = &pubs.error {
+            stats.record_error.get_or_insert(format!("IPC: {e}"));
+        }
+    }
     stats.wall_s = wall0.elapsed().as_secs_f64();
     stats.live_s = live.as_secs_f64();
     if let Some(r) = recorder.take() {

@@ -29,6 +29,11 @@ enum Command {
     Devices(host::devices::DevicesArgs),
     /// Serve a virtual board on a pseudo-terminal, for hosts that talk to serial boards.
     VirtualBoard(host::virtual_board::VirtualBoardArgs),
+    /// Prints the samples of one IPC topic (`omni/pose`, `haptics/magpen/status`, …).
+    Echo(host::echo::EchoArgs),
+    /// Omni: a recording as the board, every stage republished on the IPC topics (re-tracked;
+    /// `--app` re-runs control too).
+    Replay(host::omni::cli::ReplayArgs),
     /// Omni: calibrate background, coil maps and tool moment; writes the tracker's DEVICE.json.
     Calibrate(host::calibrate::CalibrateArgs),
     /// MagPen: pen samples → Kalman → MPCC (or a baseline) → stage and electromagnet.
@@ -63,6 +68,12 @@ enum Command {
         /// Record every stage to this MCAP file (opens in Foxglove).
         #[arg(long)]
         record: Option<std::path::PathBuf>,
+        /// Root of the IPC topics (`ROOT/magpen/pen`, …; references in on `ROOT/magpen/reference`).
+        #[arg(long, default_value = protocol::ipc::DEFAULT_ROOT)]
+        ipc_root: String,
+        /// Publish nothing over IPC (and take no references).
+        #[arg(long)]
+        no_ipc: bool,
     },
 }
 
@@ -89,29 +100,41 @@ fn load_path(
     }
 }
 
+/// A flag that Ctrl-C sets: the loops check it and end cleanly (safe state first).
+fn stop_on_ctrl_c() -> Result<Arc<AtomicBool>, String> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = Arc::clone(&stop);
+    ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
+        .map_err(|e| format!("cannot install the Ctrl-C handler: {e}"))?;
+    Ok(stop)
+}
+
+/// Prints a loop's JSON summary (when it ran) and returns its error.
+fn finish(outcome: host::omni::cli::Outcome) -> Result<(), String> {
+    if let Some(summary) = outcome.summary {
+        let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
+        println!("{text}");
+    }
+    outcome.error.map_or(Ok(()), Err)
+}
+
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
+        Command::Echo(args) => host::echo::run_cli(&args),
         Command::Calibrate(args) => {
-            let stop = Arc::new(AtomicBool::new(false));
-            let flag = Arc::clone(&stop);
-            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
-                .map_err(|e| format!("cannot install the Ctrl-C handler: {e}"))?;
+            let stop = stop_on_ctrl_c()?;
             let summary = host::calibrate::run_cli(&args, &stop)?;
             let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
             println!("{text}");
             Ok(())
         }
+        Command::Replay(args) => {
+            let stop = stop_on_ctrl_c()?;
+            finish(host::omni::cli::run_replay(&args, &stop))
+        }
         Command::Omni(args) => {
-            let stop = Arc::new(AtomicBool::new(false));
-            let flag = Arc::clone(&stop);
-            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
-                .map_err(|e| format!("cannot install the Ctrl-C handler: {e}"))?;
-            let outcome = host::omni::cli::run_cli(&args, &stop);
-            if let Some(summary) = outcome.summary {
-                let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
-                println!("{text}");
-            }
-            outcome.error.map_or(Ok(()), Err)
+            let stop = stop_on_ctrl_c()?;
+            finish(host::omni::cli::run_cli(&args, &stop))
         }
         Command::Devices(args) => {
             let outcome = host::devices::run_cli(&args);
@@ -119,10 +142,7 @@ fn run(cli: Cli) -> Result<(), String> {
             outcome.error.map_or(Ok(()), Err)
         }
         Command::VirtualBoard(args) => {
-            let stop = Arc::new(AtomicBool::new(false));
-            let flag = Arc::clone(&stop);
-            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
-                .map_err(|e| format!("cannot install the Ctrl-C handler: {e}"))?;
+            let stop = stop_on_ctrl_c()?;
             let report = host::virtual_board::run_cli(&args, &stop, &mut |path| {
                 // The first line on stdout: the port hosts open (tests read it).
                 println!("{path}");
@@ -143,6 +163,8 @@ fn run(cli: Cli) -> Result<(), String> {
             duration,
             status_every,
             record,
+            ipc_root,
+            no_ipc,
         } => {
             if device != "sim" {
                 return Err(format!(
@@ -158,10 +180,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 return Err(format!("--svg-scale {svg_scale}: must be positive"));
             }
             let path = load_path(path, svg_scale, shape)?;
-            let stop = Arc::new(AtomicBool::new(false));
-            let flag = Arc::clone(&stop);
-            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
-                .map_err(|e| format!("cannot install the Ctrl-C handler: {e}"))?;
+            let stop = stop_on_ctrl_c()?;
             let options = MagPenOptions {
                 path,
                 controller,
@@ -170,6 +189,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 duration,
                 status_every: (status_every > 0.0).then_some(status_every),
                 record,
+                ipc_root: (!no_ipc).then_some(ipc_root),
             };
             let stats = match magpen::run_sim(&options, &stop, &mut |line| eprintln!("{line}")) {
                 Ok(stats) => stats,

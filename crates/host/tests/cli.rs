@@ -11,6 +11,7 @@ fn the_live_magpen_loop_keeps_its_rate_on_the_virtual_board() {
     let out = haptics()
         .args([
             "magpen",
+            "--no-ipc",
             "--shape",
             "line",
             "--duration",

@@ -41,6 +41,7 @@ fn a_recording_holds_every_stage_with_foxglove_schemas() {
     let out = haptics()
         .args([
             "magpen",
+            "--no-ipc",
             "--shape",
             "circle",
             "--duration",
@@ -96,6 +97,7 @@ fn a_recording_cut_by_sigkill_is_readable_up_to_the_last_chunk() {
     let mut child = haptics()
         .args([
             "magpen",
+            "--no-ipc",
             "--shape",
             "line",
             "--duration",

@@ -60,7 +60,7 @@ fn a_replayed_recording_gives_the_same_poses() {
         .arg("omni")
         .arg("--device")
         .arg(format!("replay:{}", mcap.display()))
-        .args(["--replay-pace", "max", "--status-every", "0"])
+        .args(["--replay-pace", "max", "--status-every", "0", "--no-ipc"])
         .arg("--poses")
         .arg(&again)
         .output()
@@ -87,6 +87,28 @@ fn a_replayed_recording_gives_the_same_poses() {
         compared += 1;
     }
     assert_eq!(compared, a.len());
+
+    // `haptics replay` does the same and publishes on the bus.
+    let third = temp("third.csv");
+    let root = format!("test-replay-{}", std::process::id());
+    let out = haptics()
+        .arg("replay")
+        .arg(&mcap)
+        .args(["--pace", "max", "--status-every", "0", "--ipc-root", &root])
+        .arg("--poses")
+        .arg(&third)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(s["frames"].as_u64(), Some(recorded_frames));
+    assert_eq!(s["ipc"]["root"].as_str(), Some(root.as_str()), "{s}");
+    assert_eq!(poses(&third), b);
+    std::fs::remove_file(&third).ok();
     for f in [&mcap, &live, &again] {
         std::fs::remove_file(f).ok();
     }
@@ -104,7 +126,14 @@ fn bad_recordings_are_refused_with_a_reason() {
         ),
     ] {
         let out = haptics()
-            .args(["omni", "--device", &device, "--status-every", "0"])
+            .args([
+                "omni",
+                "--device",
+                &device,
+                "--status-every",
+                "0",
+                "--no-ipc",
+            ])
             .output()
             .unwrap();
         assert_eq!(out.status.code(), Some(2));

@@ -338,7 +338,7 @@ fn a_host_reconnects_when_the_board_comes_back_under_its_name() {
 /// `haptics omni` on a serial path: its JSON summary, exit status and stderr.
 fn omni_on(path: &str, args: &[&str]) -> (serde_json::Value, Option<i32>, String) {
     let out = haptics()
-        .args(["omni", "--device", path, "--status-every", "0"])
+        .args(["omni", "--device", path, "--status-every", "0", "--no-ipc"])
         .args(args)
         .output()
         .unwrap();

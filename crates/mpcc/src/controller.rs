@@ -117,6 +117,24 @@ pub trait Controller {
         let _ = since;
         None
     }
+    /// The horizon of the last plan, stage by stage, into `out` (cleared first); controllers
+    /// without a plan leave it empty.
+    fn plan(&self, out: &mut Vec<PlanStage>) {
+        out.clear();
+    }
+}
+
+/// One stage of a controller's plan (MagPen frame, m).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlanStage {
+    /// Planned electromagnet position.
+    pub magnet: Vector2<f64>,
+    /// The pen position the plan predicts for this stage.
+    pub pen: Vector2<f64>,
+    /// Progress θ along the reference (m of arc length).
+    pub theta: f64,
+    /// Electromagnet intensity α ∈ [0, 1].
+    pub intensity: f64,
 }
 
 /// The command that makes a fault harmless: hold the stage, ramp α down at its rate limit.
@@ -426,6 +444,27 @@ impl Controller for OptimalController {
         match self.solver.config().progress {
             Progress::Free => "mpcc",
             Progress::Timed { .. } => "mpc",
+        }
+    }
+
+    fn plan(&self, out: &mut Vec<PlanStage>) {
+        out.clear();
+        if !self.solver.has_plan() {
+            return;
+        }
+        for k in 0..=self.solver.config().horizon {
+            let x = self.solver.state(k);
+            out.push(PlanStage {
+                magnet: Vector2::new(x[state::PX], x[state::PY]),
+                pen: self
+                    .pen
+                    .get(k)
+                    .or(self.pen.last())
+                    .copied()
+                    .unwrap_or_else(Vector2::zeros),
+                theta: x[state::THETA],
+                intensity: x[state::ALPHA],
+            });
         }
     }
 }

@@ -283,3 +283,37 @@ fn set_points_between_plans_slide_along_the_plan() {
     let limits = cfg.limits;
     assert!(NoGuidance { limits }.interpolate(0.004).is_none());
 }
+
+#[test]
+fn the_plan_reads_the_solver_s_horizon_stage_by_stage() {
+    let cfg = MpccConfig::default();
+    let path = Path::shape(Shape::Circle);
+    let mut c = OptimalController::new(cfg, 1).unwrap();
+    let mut plan = vec![mpcc::controller::PlanStage {
+        magnet: Vector2::zeros(),
+        pen: Vector2::zeros(),
+        theta: 0.0,
+        intensity: 0.0,
+    }];
+    c.plan(&mut plan);
+    assert!(plan.is_empty(), "no plan before the first step");
+    let mut l = Loop::new(&path);
+    for _ in 0..40 {
+        l.step(&mut c, &path, &path);
+    }
+    c.plan(&mut plan);
+    assert_eq!(plan.len(), cfg.horizon + 1);
+    for (k, stage) in plan.iter().enumerate() {
+        let x = c.solver().state(k);
+        assert_eq!(stage.magnet, Vector2::new(x[0], x[1]));
+        assert_eq!(stage.theta, x[5]);
+        assert_eq!(stage.intensity, x[4]);
+        // The user model predicts a pen position at every stage.
+        assert!(stage.pen.iter().all(|v| v.is_finite()));
+    }
+    assert!(plan.windows(2).all(|w| w[1].theta >= w[0].theta - 1e-12));
+    // The baselines have no plan.
+    let mut none = plan.clone();
+    NoGuidance { limits: cfg.limits }.plan(&mut none);
+    assert!(none.is_empty());
+}

@@ -1,11 +1,13 @@
 //! The `haptics omni` command line: flags → [`OmniOptions`], a device, sinks, the loop.
 
+use std::cell::RefCell;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use clap::Args;
 
+use super::publish::{Publish, current_intent};
 use super::{
     App, AppKind, Bump, ForceMapSettings, Hooks, OmniError, OmniOptions, OmniRecorder, OmniStats,
     PoseLog, Sink, device_model, run, virtual_omni,
@@ -63,6 +65,12 @@ pub struct OmniArgs {
     /// (0: end the run, exit status 2).
     #[arg(long, default_value_t = 0.0)]
     pub reconnect: f64,
+    /// Root of the IPC topics (`ROOT/omni/pose`, …).
+    #[arg(long, default_value = protocol::ipc::DEFAULT_ROOT)]
+    pub ipc_root: String,
+    /// Publish nothing over IPC (and take no intents).
+    #[arg(long)]
+    pub no_ipc: bool,
     /// The simulated user's seed (`--device sim`).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -200,9 +208,18 @@ pub struct Outcome {
     pub error: Option<String>,
 }
 
-fn summary(stats: &OmniStats, errors: &[String], recorded: Option<u64>) -> serde_json::Value {
+fn summary(
+    stats: &OmniStats,
+    errors: &[String],
+    recorded: Option<u64>,
+    ipc: Option<&serde_json::Value>,
+) -> serde_json::Value {
     let mut j = stats.to_json();
     if let Some(o) = j.as_object_mut() {
+        o.insert(
+            "ipc".into(),
+            ipc.cloned().unwrap_or(serde_json::Value::Null),
+        );
         o.insert("output_errors".into(), errors.into());
         if let Some(n) = recorded {
             o.insert("recorded_messages".into(), n.into());
@@ -221,11 +238,28 @@ pub fn run_cli(args: &OmniArgs, stop: &AtomicBool) -> Outcome {
         Ok(o) => o,
         Err(e) => return fail(e),
     };
-    if args.app == AppKind::External {
-        return fail(
-            "--app external: force intents over IPC are not available in this build".into(),
-        );
+    if args.app == AppKind::External && args.no_ipc {
+        return fail("--app external takes its force intents over IPC: drop --no-ipc".into());
     }
+    // The bus: every stage published; a bus that cannot be opened is an error (another
+    // `haptics omni` on the same root, or /dev/shm unusable), not a silent loss.
+    let topics = if args.no_ipc {
+        None
+    } else {
+        match crate::ipc::Bus::new(&args.ipc_root).and_then(|b| {
+            let t = crate::ipc::OmniTopics::open(&b)?;
+            Ok((b, t))
+        }) {
+            Ok((bus, t)) => Some((bus, RefCell::new(t))),
+            Err(e) => {
+                return fail(format!(
+                    "IPC (--ipc-root {}): {e} (another haptics on this root? --no-ipc runs without)",
+                    args.ipc_root
+                ));
+            }
+        }
+    };
+    let mut publish = topics.as_ref().map(|(b, t)| Publish::new(b, t));
     let model = match &args.calibration {
         Some(path) => match std::fs::read_to_string(path)
             .map_err(|e| e.to_string())
@@ -262,6 +296,13 @@ pub fn run_cli(args: &OmniArgs, stop: &AtomicBool) -> Outcome {
         if let Some(r) = recorder.as_mut() {
             sinks.push(r);
         }
+        if let Some(p) = publish.as_mut() {
+            sinks.push(p);
+        }
+        let intent = || {
+            let topics = topics.as_ref().map(|(_, t)| t);
+            move || topics.map(current_intent)
+        };
         let status: Box<dyn FnMut(&str)> = Box::new(|line: &str| eprintln!("{line}"));
         let (result, sinks_after) = if args.device == "sim" {
             let board = match virtual_omni(args.seed) {
@@ -273,7 +314,7 @@ pub fn run_cli(args: &OmniArgs, stop: &AtomicBool) -> Outcome {
                 truth: Some(Box::new(|l: &mut SimLink<sim::VirtualOmni>| {
                     Some(l.device_mut().truth().tool.0)
                 })),
-                intent: None,
+                intent: Some(Box::new(intent())),
                 sinks,
                 status: Some(status),
             };
@@ -293,6 +334,7 @@ pub fn run_cli(args: &OmniArgs, stop: &AtomicBool) -> Outcome {
             let mut hooks = Hooks {
                 sinks,
                 status: Some(status),
+                intent: Some(Box::new(intent())),
                 ..Hooks::default()
             };
             let r = run(&mut link, model, &options, stop, &mut hooks);
@@ -305,6 +347,7 @@ pub fn run_cli(args: &OmniArgs, stop: &AtomicBool) -> Outcome {
             let mut hooks = Hooks {
                 sinks,
                 status: Some(status),
+                intent: Some(Box::new(intent())),
                 ..Hooks::default()
             };
             let r = run_reconnecting(
@@ -328,13 +371,81 @@ pub fn run_cli(args: &OmniArgs, stop: &AtomicBool) -> Outcome {
         result
     };
     let recorded = recorder.as_ref().map(|r| r.messages);
+    let ipc = topics.as_ref().map(|(_, t)| {
+        let t = t.borrow();
+        serde_json::json!({
+            "root": args.ipc_root,
+            "dropped": t.ipc_dropped(),
+            "counters": format!("{:?}", t.counters()),
+        })
+    });
     match result {
         Ok(stats) => Outcome {
-            summary: Some(summary(&stats, &errors, recorded)),
+            summary: Some(summary(&stats, &errors, recorded, ipc.as_ref())),
             error: None,
         },
         Err(e) => Outcome {
-            summary: e.stats().map(|s| summary(s, &errors, recorded)),
+            summary: e
+                .stats()
+                .map(|s| summary(s, &errors, recorded, ipc.as_ref())),
+            error: Some(e.to_string()),
+        },
+    }
+}
+
+/// `haptics replay` flags.
+#[derive(Args, Debug, Clone)]
+pub struct ReplayArgs {
+    /// An MCAP file written by `haptics omni --record`.
+    pub file: PathBuf,
+    /// `recorded` (the recording's pace) or `max` (every frame, as fast as it goes).
+    #[arg(long, default_value = "recorded", value_parser = ["recorded", "max"])]
+    pub pace: String,
+    /// Re-run this application on the recorded frames (default: tracking only).
+    #[arg(long, default_value = "none")]
+    pub app: AppKind,
+    /// Root of the IPC topics the replay publishes on.
+    #[arg(long, default_value = protocol::ipc::DEFAULT_ROOT)]
+    pub ipc_root: String,
+    /// Write one row per frame (re-tracked pose, force, currents) to this CSV file.
+    #[arg(long)]
+    pub poses: Option<PathBuf>,
+    /// Seconds between status lines on stderr (0: none).
+    #[arg(long, default_value_t = 1.0)]
+    pub status_every: f64,
+}
+
+/// `haptics replay FILE.mcap`: the recording stands in for the board and the Omni loop runs
+/// on it, publishing every stage on the IPC topics — the recorded frames as they were, the
+/// poses (and, with `--app`, the commands) re-computed by this build. The same as `haptics
+/// omni --device replay:FILE.mcap`, with tracking only by default.
+pub fn run_replay(args: &ReplayArgs, stop: &AtomicBool) -> Outcome {
+    #[derive(clap::Parser)]
+    struct Flags {
+        #[command(flatten)]
+        omni: OmniArgs,
+    }
+    let mut argv: Vec<String> = vec![
+        "replay".into(),
+        "--device".into(),
+        format!("replay:{}", args.file.display()),
+        "--replay-pace".into(),
+        args.pace.clone(),
+        "--app".into(),
+        args.app.name().into(),
+        "--ipc-root".into(),
+        args.ipc_root.clone(),
+        "--status-every".into(),
+        args.status_every.to_string(),
+    ];
+    if let Some(p) = &args.poses {
+        argv.push("--poses".into());
+        argv.push(p.display().to_string());
+    }
+    match <Flags as clap::Parser>::try_parse_from(argv) {
+        Ok(flags) => run_cli(&flags.omni, stop),
+        Err(e) => Outcome {
+            summary: None,
             error: Some(e.to_string()),
         },
     }

@@ -16,6 +16,7 @@
 
 pub mod app;
 pub mod cli;
+pub mod publish;
 mod sinks;
 
 use std::fmt;
@@ -44,6 +45,8 @@ use crate::stats::Histogram;
 
 /// The sensor frame period the loop is built for (the LIS3MDL's fastest rate, 1 kHz).
 pub const FRAME_PERIOD: Duration = Duration::from_millis(1);
+/// How often the loop figures go to the sinks (the status topic, the recording).
+pub const SINK_STATUS_PERIOD: Duration = Duration::from_millis(100);
 /// No frame for this long and the board counts as gone.
 pub const DEVICE_TIMEOUT: Duration = Duration::from_millis(200);
 /// The board's watchdog: it cuts the coils when no command came for this long, so no command
@@ -535,6 +538,7 @@ pub fn run<L: Link>(
         .duration
         .map(|d| start + Duration::from_secs_f64(d.max(0.0)));
     let mut next_status = options.status_every.map(|_| start);
+    let mut next_sink_status = start + SINK_STATUS_PERIOD;
     let mut bytes = Vec::with_capacity(4096);
     let mut last_frame_at = start;
     let mut last_seq: Option<u32> = None;
@@ -782,10 +786,13 @@ pub fn run<L: Link>(
             if let Some(line) = hooks.status.as_mut() {
                 line(&stats.status_line());
             }
+            next_status = Some(due + Duration::from_secs_f64(every));
+        }
+        if Instant::now() >= next_sink_status {
             for s in hooks.sinks.iter_mut() {
                 s.status(received_ns, &stats);
             }
-            next_status = Some(due + Duration::from_secs_f64(every));
+            next_sink_status += SINK_STATUS_PERIOD;
         }
     };
 

@@ -1,0 +1,132 @@
+//! `haptics omni` on the IPC bus, across processes: a second process receives every published
+//! pose, and force intents published by another process drive the coils (`--app external`).
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use host::ipc::{Bus, monotonic_ns};
+use protocol::ipc::{OmniIntentSample, OmniPoseSample};
+
+fn haptics() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_haptics"))
+}
+
+fn root(name: &str) -> String {
+    format!("test-omni-ipc-{}-{name}", std::process::id())
+}
+
+#[test]
+fn a_second_process_receives_every_published_pose() {
+    // This test process is the second process: subscribed before the host starts.
+    let root = root("poses");
+    let bus = Bus::new(&root).unwrap();
+    let mut sub = bus.subscriber::<OmniPoseSample>().unwrap();
+    let mut host = haptics()
+        .args([
+            "omni",
+            "--device",
+            "sim",
+            "--duration",
+            "2.5",
+            "--status-every",
+            "0",
+        ])
+        .args(["--ipc-root", &root])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut poses: Vec<OmniPoseSample> = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while host.try_wait().unwrap().is_none() && Instant::now() < deadline {
+        while let Some(p) = sub.receive().unwrap() {
+            poses.push(p);
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    while let Some(p) = sub.receive().unwrap() {
+        poses.push(p);
+    }
+    let out = host.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(summary["ipc"]["dropped"].as_u64(), Some(0), "{summary}");
+    // Every pose the host published arrived, in order: topic and frame numbers consecutive
+    // from the first frame to the last.
+    let frames = summary["frames"].as_u64().unwrap();
+    assert_eq!(poses.len() as u64, frames, "{summary}");
+    assert_eq!(poses[0].seq, 0);
+    assert_eq!(poses[0].frame_seq, 1);
+    for w in poses.windows(2) {
+        assert_eq!(w[1].seq, w[0].seq + 1);
+        assert_eq!(w[1].frame_seq, w[0].frame_seq + 1);
+    }
+    assert_eq!(sub.counters().missed, 0);
+    // Real poses of the tool above the sphere.
+    let z = poses[poses.len() / 2].position[2];
+    assert!((0.03..0.07).contains(&z), "z = {z}");
+}
+
+#[test]
+fn intents_from_another_process_drive_the_coils() {
+    let root = root("intent");
+    let poses = std::env::temp_dir().join(format!("{root}.csv"));
+    let mut omni = haptics()
+        .args([
+            "omni",
+            "--device",
+            "sim",
+            "--app",
+            "external",
+            "--duration",
+            "3",
+        ])
+        .args(["--status-every", "0", "--ipc-root", &root, "--poses"])
+        .arg(&poses)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // This process sends 0.05 N upwards every 10 ms (each lapses after its 100 ms timeout).
+    let bus = Bus::new(&root).unwrap();
+    let mut publisher = bus.publisher::<OmniIntentSample>().unwrap();
+    let start = Instant::now();
+    let mut seq = 0;
+    while start.elapsed() < Duration::from_millis(2500) {
+        seq += 1;
+        publisher
+            .publish(&OmniIntentSample::new(
+                seq,
+                monotonic_ns(),
+                [0.0, 0.0, 0.05],
+            ))
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let status = omni.wait().unwrap();
+    assert!(status.success());
+    let text = std::fs::read_to_string(&poses).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let fz = header.iter().position(|h| *h == "fz_n").unwrap();
+    let forces: Vec<f64> = lines
+        .map(|l| l.split(',').nth(fz).unwrap().parse().unwrap())
+        .collect();
+    let pushing = forces.iter().filter(|f| (**f - 0.05).abs() < 0.005).count();
+    assert!(
+        pushing > forces.len() / 3,
+        "{pushing} of {} frames rendered the intent",
+        forces.len()
+    );
+    // Once the sender stopped, its last intent lapsed and the force went back to zero.
+    assert!(
+        forces.last().is_some_and(|f| f.abs() < 1e-9),
+        "{:?}",
+        forces.last()
+    );
+    std::fs::remove_file(&poses).ok();
+}
