@@ -14,6 +14,7 @@ pub mod board;
 pub mod calibrate;
 pub mod connect;
 pub mod devices;
+pub mod digitizer;
 pub mod echo;
 pub mod ipc;
 pub mod magpen;

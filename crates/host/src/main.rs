@@ -27,6 +27,8 @@ enum Command {
     Omni(host::omni::cli::OmniArgs),
     /// The serial ports and the boards behind them (identity, firmware, protocol version).
     Devices(host::devices::DevicesArgs),
+    /// MagPen's digitizer: list the event devices (/dev/input/event*), or print one's pen samples.
+    Digitizer(host::digitizer::DigitizerArgs),
     /// Serve a virtual board on a pseudo-terminal, for hosts that talk to serial boards.
     VirtualBoard(host::virtual_board::VirtualBoardArgs),
     /// Prints the samples of one IPC topic (`omni/pose`, `haptics/magpen/status`, …).
@@ -140,6 +142,20 @@ fn run(cli: Cli) -> Result<(), String> {
             let outcome = host::devices::run_cli(&args);
             print!("{}", outcome.stdout);
             outcome.error.map_or(Ok(()), Err)
+        }
+        Command::Digitizer(args) => {
+            let stop = stop_on_ctrl_c()?;
+            let mut stdout = std::io::stdout().lock();
+            let summary = host::digitizer::run_cli(&args, &stop, &mut stdout)?;
+            if let Some(summary) = summary {
+                // On stderr: stdout stays one line per sample.
+                if args.json {
+                    eprintln!("{}", summary.to_json());
+                } else {
+                    eprintln!("{}", summary.to_text());
+                }
+            }
+            Ok(())
         }
         Command::VirtualBoard(args) => {
             let stop = stop_on_ctrl_c()?;

@@ -637,24 +637,25 @@ pub fn run<L: Link>(
             stats.last_position = pose.map(|p| p.0);
             // Only the newest frame of a batch is answered: older ones are already late. Every
             // frame is tracked and goes to the sinks.
+            // Unanswered, the frame carries the command in force.
+            let mut outcome = FrameOutcome {
+                frame: *frame,
+                field,
+                received_ns,
+                status: estimate.status,
+                pose,
+                velocity: estimate.velocity,
+                iterations: estimate.iterations,
+                chi2_dof: estimate.chi2_dof,
+                answered: false,
+                force_requested: Vector3::zeros(),
+                force_commanded: Vector3::zeros(),
+                currents: last_command.map_or([0.0; 3], |(_, c)| c),
+                force_status: 4,
+                command_seq,
+                latency_ns: 0,
+            };
             if k + 1 < count {
-                let outcome = FrameOutcome {
-                    frame: *frame,
-                    field,
-                    received_ns,
-                    status: estimate.status,
-                    pose,
-                    velocity: estimate.velocity,
-                    iterations: estimate.iterations,
-                    chi2_dof: estimate.chi2_dof,
-                    answered: false,
-                    force_requested: Vector3::zeros(),
-                    force_commanded: Vector3::zeros(),
-                    currents: last_command.map_or([0.0; 3], |(_, c)| c),
-                    force_status: 4,
-                    command_seq,
-                    latency_ns: 0,
-                };
                 for s in hooks.sinks.iter_mut() {
                     s.frame(&outcome);
                 }
@@ -758,23 +759,13 @@ pub fn run<L: Link>(
                 stats.deadline_misses += 1;
             }
             stats.coil_temperature_c = guard.temperatures();
-            let outcome = FrameOutcome {
-                frame: *frame,
-                field,
-                received_ns,
-                status: estimate.status,
-                pose,
-                velocity: estimate.velocity,
-                iterations: estimate.iterations,
-                chi2_dof: estimate.chi2_dof,
-                answered: true,
-                force_requested,
-                force_commanded,
-                currents,
-                force_status,
-                command_seq,
-                latency_ns: u64::try_from(latency.as_nanos()).unwrap_or(u64::MAX),
-            };
+            outcome.answered = true;
+            outcome.force_requested = force_requested;
+            outcome.force_commanded = force_commanded;
+            outcome.currents = currents;
+            outcome.force_status = force_status;
+            outcome.command_seq = command_seq;
+            outcome.latency_ns = u64::try_from(latency.as_nanos()).unwrap_or(u64::MAX);
             for s in hooks.sinks.iter_mut() {
                 s.frame(&outcome);
             }
