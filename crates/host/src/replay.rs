@@ -300,7 +300,9 @@ impl Link for ReplayLink {
                 });
             }
             if self.outgoing.is_empty() {
-                if let Some(due) = self.next_due() {
+                if self.pace == Pace::Recorded
+                    && let Some(due) = self.next_due()
+                {
                     let until = due.min(deadline);
                     let now = Instant::now();
                     if until > now {

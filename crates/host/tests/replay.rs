@@ -75,6 +75,8 @@ fn a_replayed_recording_gives_the_same_poses() {
     assert_eq!(replayed["frames"].as_u64(), Some(recorded_frames));
     assert_eq!(replayed["commands"].as_u64(), Some(recorded_frames));
     assert_eq!(replayed["bad_frames"].as_u64(), Some(0));
+    // At maximum pace the frames do not wait for their recorded times (2 s recorded).
+    assert!(replayed["wall_s"].as_f64().unwrap() < 1.5, "{replayed}");
 
     let (a, b) = (poses(&live), poses(&again));
     assert!(a.len() > 100, "{} live rows", a.len());
