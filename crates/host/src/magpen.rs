@@ -28,7 +28,7 @@ use sim::{Digitizer, Hand, Pacer, PenSample, UserProfile, VirtualMagPen};
 use crate::record::{MagPenRecorder, RecordError};
 
 /// The loop's period: the digitizer's 500 Hz. The controller plans every `dt` (10 ms) and
-/// the set-points in between slide along the plan ([`Controller::interpolate`]).
+/// the set-points in between slide along the plan ([`mpcc::controller::Controller::interpolate`]).
 pub const LOOP_PERIOD: Duration = Duration::from_millis(2);
 
 /// What to run.

@@ -55,6 +55,30 @@ fn a_replayed_recording_gives_the_same_poses() {
     );
     let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let recorded_frames = summary["frames"].as_u64().unwrap();
+    // Every stage on its channel with the schema Foxglove reads (the pose as a PoseInFrame).
+    let bytes = std::fs::read(&mcap).unwrap();
+    let mut seen: BTreeMap<String, (String, u64)> = BTreeMap::new();
+    for m in mcap::read::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let schema = m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap();
+        seen.entry(m.channel.topic.clone()).or_insert((schema, 0)).1 += 1;
+    }
+    for (topic, schema) in [
+        ("/omni/frame", "haptics.OmniFrame"),
+        ("/omni/pose", "foxglove.PoseInFrame"),
+        ("/omni/track", "haptics.OmniTrack"),
+        ("/omni/command", "haptics.OmniCommand"),
+        ("/omni/status", "haptics.OmniStatus"),
+    ] {
+        assert_eq!(
+            seen.get(topic).map(|s| s.0.as_str()),
+            Some(schema),
+            "{seen:?}"
+        );
+    }
+    // Nothing lost: one frame and one track message per frame.
+    assert_eq!(seen["/omni/frame"].1, recorded_frames);
+    assert_eq!(seen["/omni/track"].1, recorded_frames);
 
     let out = haptics()
         .arg("omni")

@@ -128,6 +128,21 @@ const STATUS_SCHEMA: (&str, &str) = (
     r#"{"title":"haptics.OmniStatus","description":"Omni loop figures since the start","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_rate_hz":{"type":"number"},"latency_us_median":{"type":"number"},"latency_us_p99":{"type":"number"},"latency_us_max":{"type":"number"},"deadline_misses":{"type":"integer"},"frames":{"type":"integer"},"bad_frames":{"type":"integer"},"coil_temperature_c":{"type":"array","items":{"type":"number"}}}}"#,
 );
 
+/// `x` rounded to `decimals` decimal places. Recorded values carry far fewer significant
+/// digits than an `f64` prints by default (a sensor's noise, a tracker's accuracy): rounding
+/// them to their resolution roughly halves what zstd has to store. (Dividing an integer by an
+/// exact power of ten is correctly rounded, so the shortest form serde_json prints is the
+/// rounded decimal itself.)
+fn dp(x: f64, decimals: i32) -> f64 {
+    let scale = 10f64.powi(decimals);
+    let r = (x * scale).round() / scale;
+    if r.is_finite() { r } else { x }
+}
+
+fn dp3(v: &Vector3<f64>, decimals: i32) -> [f64; 3] {
+    [dp(v.x, decimals), dp(v.y, decimals), dp(v.z, decimals)]
+}
+
 /// The rotation (x, y, z, w) taking +z onto the unit vector `u`.
 fn quaternion_from_z(u: &Vector3<f64>) -> [f64; 4] {
     let z = Vector3::z();
@@ -200,7 +215,8 @@ impl Sink for OmniRecorder {
                 "device_time_us": f.timestamp_us,
                 "field_counts": f.field_counts,
                 "range_gauss": f.range.full_scale_gauss(),
-                "field_ut": o.field.iter().map(|b| [b.x * 1e6, b.y * 1e6, b.z * 1e6]).collect::<Vec<_>>(),
+                // 1 nT steps (the LIS3MDL's count is 58 nT at ±16 G).
+                "field_ut": o.field.iter().map(|b| dp3(&(b * 1e6), 3)).collect::<Vec<_>>(),
                 "overflow": f.overflow.0,
                 "stale": f.stale,
                 "coil_current_a": f.coils.map(|c| c.current),
@@ -210,12 +226,18 @@ impl Sink for OmniRecorder {
         if let Some((p, u)) = o.pose {
             messages.push((
                 1,
-                pose_in_frame(ns, "omni", [p.x, p.y, p.z], quaternion_from_z(&u)),
+                pose_in_frame(
+                    ns,
+                    "omni",
+                    dp3(&p, 7),
+                    quaternion_from_z(&u).map(|q| dp(q, 7)),
+                ),
             ));
         }
-        let (p, u) = o.pose.map_or((None, None), |(p, u)| {
-            (Some([p.x, p.y, p.z]), Some([u.x, u.y, u.z]))
-        });
+        // 0.1 µm, 1e-6 of the unit axis, 1 µm/s.
+        let (p, u) = o
+            .pose
+            .map_or((None, None), |(p, u)| (Some(dp3(&p, 7)), Some(dp3(&u, 6))));
         let v = o.velocity;
         messages.push((
             2,
@@ -225,9 +247,9 @@ impl Sink for OmniRecorder {
                 "status": TRACK_NAMES[track_index(o.status)],
                 "position_m": p,
                 "axis": u,
-                "velocity_m_s": [v.x, v.y, v.z],
+                "velocity_m_s": dp3(&v, 6),
                 "iterations": o.iterations,
-                "chi2_dof": o.chi2_dof,
+                "chi2_dof": dp(o.chi2_dof, 4),
             }),
         ));
         let (fr, fc) = (o.force_requested, o.force_commanded);
@@ -238,11 +260,12 @@ impl Sink for OmniRecorder {
                     "timestamp": stamp(ns),
                     "seq": o.command_seq,
                     "frame_seq": f.seq,
-                    "force_requested_n": [fr.x, fr.y, fr.z],
-                    "force_commanded_n": [fc.x, fc.y, fc.z],
-                    "currents_a": o.currents,
+                    // 0.1 µN, 10 µA, 0.1 µs.
+                    "force_requested_n": dp3(&fr, 7),
+                    "force_commanded_n": dp3(&fc, 7),
+                    "currents_a": o.currents.map(|i| dp(i, 5)),
                     "force_law": FORCE_NAMES[o.force_status.min(4)],
-                    "latency_us": o.latency_ns as f64 * 1e-3,
+                    "latency_us": dp(o.latency_ns as f64 * 1e-3, 1),
                 }),
             ));
         }
@@ -276,6 +299,17 @@ impl Sink for OmniRecorder {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rounded_values_print_as_their_short_decimal() {
+        assert_eq!(
+            serde_json::json!(dp(0.027317920943565787, 7)).to_string(),
+            "0.0273179"
+        );
+        assert_eq!(serde_json::json!(dp(-1.23456789, 3)).to_string(), "-1.235");
+        assert!(dp(f64::NAN, 3).is_nan());
+        assert_eq!(dp(1e300, 7), 1e300);
+    }
 
     #[test]
     fn quaternions_turn_z_onto_the_axis() {
