@@ -583,7 +583,7 @@ impl<H: StageHardware> MagPenApp<H> {
                 }
                 self.link.send(&DeviceMessage::ConfigAck(self.config));
             }
-            HostMessage::ClearFault => self.stage.clear_fault(),
+            HostMessage::ClearFault => self.stage.clear_fault(now_us),
             HostMessage::RequestStatus => self.push_status(now_us),
         }
     }

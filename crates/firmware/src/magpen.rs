@@ -254,10 +254,15 @@ impl StageLoop {
         )
     }
 
-    /// Clears a latched fault; the electromagnet stays off until the next set-point.
-    pub fn clear_fault(&mut self) {
+    /// Clears a latched fault; the electromagnet stays off until the next set-point. A fault
+    /// stops the axes wherever they are; if homing was under way, it starts again (homing
+    /// has no set-point the host would resend, so it would otherwise never finish).
+    pub fn clear_fault(&mut self, now_us: u64) {
         self.safety.clear_fault();
         self.intensity = 0.0;
+        if matches!(self.phase, Phase::Homing { .. }) {
+            self.start_homing(now_us);
+        }
     }
 
     /// One control period: the home switches' states in (true = closed), the electromagnet
@@ -447,6 +452,31 @@ mod tests {
             "stopped before reaching the target: {:?}",
             stage.position_m()
         );
+    }
+
+    #[test]
+    fn a_fault_cleared_during_homing_resumes_it() {
+        let mut stage = StageLoop::new(StageConfig::magpen()).unwrap();
+        let mut now = 0;
+        stage.start_homing(now);
+        stage.host_message(now);
+        // Homing from 10 mm / 5 mm away takes 0.5 s; the host goes silent after 0.1 s.
+        run(&mut stage, &mut now, 0.1, [800, 400]);
+        run(&mut stage, &mut now, 0.1, [800, 400]);
+        assert!(matches!(
+            stage.safety().fault().map(|f| f.fault),
+            Some(Fault::Watchdog { .. })
+        ));
+        run(&mut stage, &mut now, 0.2, [800, 400]);
+        assert!(!stage.homed());
+        // Cleared: homing starts again and finishes.
+        stage.clear_fault(now);
+        for _ in 0..25 {
+            stage.host_message(now);
+            run(&mut stage, &mut now, 0.04, [800, 400]);
+        }
+        assert!(stage.homed(), "{:?}", stage.position_m());
+        assert_eq!(stage.safety().fault(), None);
     }
 
     #[test]

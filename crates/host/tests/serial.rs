@@ -391,8 +391,11 @@ fn haptics_omni_over_a_pty_tracks_the_board_s_true_tool() {
     errors.sort_by(f64::total_cmp);
     let median = errors[errors.len() / 2];
     eprintln!("tracking error over the pty: median {:.3} mm", median * 1e3);
-    // Truth rows lag the frame by up to one 1 ms step (the tool moves ≈ 0.05 mm in it).
-    assert!(median < 1.5e-3, "median {} mm", median * 1e3);
+    // Truth rows lag the frame by up to one 1 ms step (the tool moves ≈ 0.05 mm in it); over
+    // the pty the commands also reach the coils later than in-process, so the field the
+    // tracker subtracts lags more (1.2 mm median seen, against 0.2–0.7 mm in-process). A
+    // broken tracker is off by tens of mm.
+    assert!(median < 2.5e-3, "median {} mm", median * 1e3);
     std::fs::remove_file(&truth).ok();
     std::fs::remove_file(&poses).ok();
 }
