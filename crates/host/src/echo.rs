@@ -14,7 +14,6 @@
 
 use std::fmt::Write as _;
 use std::io::Write as _;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -149,13 +148,9 @@ pub fn run(args: &EchoArgs, stop: &AtomicBool) -> Result<EchoSummary, EchoError>
     }
 }
 
-/// `haptics echo` from the command line: installs the Ctrl-C handler, runs, reports on stderr.
-pub fn run_cli(args: &EchoArgs) -> Result<(), String> {
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = Arc::clone(&stop);
-    ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
-        .map_err(|e| format!("cannot install the Ctrl-C handler: {e}"))?;
-    let summary = run(args, &stop).map_err(|e| e.to_string())?;
+/// `haptics echo` from the command line: runs until `stop` (Ctrl-C), reports on stderr.
+pub fn run_cli(args: &EchoArgs, stop: &AtomicBool) -> Result<(), String> {
+    let summary = run(args, stop).map_err(|e| e.to_string())?;
     eprintln!(
         "haptics echo: {} samples, {} missed",
         summary.printed, summary.missed

@@ -122,7 +122,10 @@ fn finish(outcome: host::omni::cli::Outcome) -> Result<(), String> {
 
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
-        Command::Echo(args) => host::echo::run_cli(&args),
+        Command::Echo(args) => {
+            let stop = stop_on_ctrl_c()?;
+            host::echo::run_cli(&args, &stop)
+        }
         Command::Calibrate(args) => {
             let stop = stop_on_ctrl_c()?;
             let summary = host::calibrate::run_cli(&args, &stop)?;

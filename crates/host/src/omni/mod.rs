@@ -597,7 +597,7 @@ pub fn run<L: Link>(
             continue;
         }
         last_frame_at = received;
-        if let AppKind::External = app_kind(&app)
+        if matches!(app, App::External(_))
             && let Some(f) = hooks.intent.as_mut().and_then(|i| i())
         {
             app = App::External(f);
@@ -820,15 +820,6 @@ pub fn slew(from: [f64; 3], to: [f64; 3], step: f64) -> [f64; 3] {
     }
     let d = delta * (step / peak);
     [from[0] + d.x, from[1] + d.y, from[2] + d.z]
-}
-
-fn app_kind(app: &App) -> AppKind {
-    match app {
-        App::None => AppKind::None,
-        App::ForceMaps(_) => AppKind::ForceMap,
-        App::Drag { .. } => AppKind::Drag,
-        App::External(_) => AppKind::External,
-    }
 }
 
 /// The electromagnet's calibration `C` as the device model holds it: recovered from the coil
