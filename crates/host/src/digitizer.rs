@@ -1063,6 +1063,21 @@ pub struct DigitizerArgs {
     /// without it, lists the event devices.
     #[arg(long)]
     pub device: Option<PathBuf>,
+    /// Where the tablet lies on the stage.
+    #[command(flatten)]
+    pub map: MapArgs,
+    /// Stop after this many seconds (default: until Ctrl-C, or the end of a file).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// One JSON object per line instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The tablet-to-stage map flags ([`MapOptions`]), shared by `haptics digitizer` and
+/// `haptics magpen --tablet`.
+#[derive(Args, Debug, Clone, Default)]
+pub struct MapArgs {
     /// The tablet's active area on the stage, WIDTH_MM,HEIGHT_MM along the stage's x and y
     /// (default: from the device's resolution).
     #[arg(long, value_parser = parse_pair_f64, allow_hyphen_values = true)]
@@ -1085,12 +1100,21 @@ pub struct DigitizerArgs {
     /// Reverse the stage y direction (most tablets count y downwards).
     #[arg(long)]
     pub flip_y: bool,
-    /// Stop after this many seconds (default: until Ctrl-C, or the end of a file).
-    #[arg(long)]
-    pub duration: Option<f64>,
-    /// One JSON object per line instead of text.
-    #[arg(long)]
-    pub json: bool,
+}
+
+impl MapArgs {
+    /// The map options these flags give.
+    pub fn options(&self) -> MapOptions {
+        MapOptions {
+            x_range: self.x_range,
+            y_range: self.y_range,
+            area_mm: self.area,
+            origin_mm: self.origin,
+            swap_xy: self.swap_xy,
+            flip_x: self.flip_x,
+            flip_y: self.flip_y,
+        }
+    }
 }
 
 fn parse_pair(s: &str) -> Result<(&str, &str), String> {
@@ -1190,16 +1214,7 @@ pub fn run_cli(
         list_cli(Path::new("/dev/input"), args.json, out).map_err(werr)?;
         return Ok(None);
     };
-    let options = MapOptions {
-        x_range: args.x_range,
-        y_range: args.y_range,
-        area_mm: args.area,
-        origin_mm: args.origin,
-        swap_xy: args.swap_xy,
-        flip_x: args.flip_x,
-        flip_y: args.flip_y,
-    };
-    let mut pen = EvdevPen::open(device, &options).map_err(|e| e.to_string())?;
+    let mut pen = EvdevPen::open(device, &args.map.options()).map_err(|e| e.to_string())?;
     if !args.json {
         describe_source(&pen, out).map_err(werr)?;
     }

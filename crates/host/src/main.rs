@@ -5,10 +5,6 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Parser, Subcommand};
-use host::magpen::{self, MagPenOptions};
-use mpcc::eval::ControllerKind;
-use mpcc::path::{Path, STAGE_CENTRE, Shape};
-use sim::UserProfile;
 
 #[derive(Parser)]
 #[command(
@@ -39,67 +35,7 @@ enum Command {
     /// Omni: calibrate background, coil maps and tool moment; writes the tracker's DEVICE.json.
     Calibrate(host::calibrate::CalibrateArgs),
     /// MagPen: pen samples → Kalman → MPCC (or a baseline) → stage and electromagnet.
-    Magpen {
-        /// The board: `sim` (the virtual MagPen with a simulated user, in real time).
-        #[arg(long, default_value = "sim")]
-        device: String,
-        /// Reference from a CSV (x,y in m, MagPen frame) or an SVG file (centred on the stage).
-        #[arg(long, conflicts_with = "shape")]
-        path: Option<std::path::PathBuf>,
-        /// Metres per SVG user unit.
-        #[arg(long, default_value_t = 1e-3)]
-        svg_scale: f64,
-        /// One of the thesis's shapes: circle, line, spiral, sinus, ellipse, dog.
-        #[arg(long)]
-        shape: Option<Shape>,
-        /// mpcc | mpc | open-loop | pd | none.
-        #[arg(long, default_value = "mpcc")]
-        controller: ControllerKind,
-        /// The simulated user: steady | variable | pausing | deviating.
-        #[arg(long, default_value = "steady")]
-        user: UserProfile,
-        /// First simulated participant; each stroke takes the next.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Stop after this many seconds (default: run until Ctrl-C).
-        #[arg(long)]
-        duration: Option<f64>,
-        /// Seconds between status lines on stderr (0: none).
-        #[arg(long, default_value_t = 1.0)]
-        status_every: f64,
-        /// Record every stage to this MCAP file (opens in Foxglove).
-        #[arg(long)]
-        record: Option<std::path::PathBuf>,
-        /// Root of the IPC topics (`ROOT/magpen/pen`, …; references in on `ROOT/magpen/reference`).
-        #[arg(long, default_value = protocol::ipc::DEFAULT_ROOT)]
-        ipc_root: String,
-        /// Publish nothing over IPC (and take no references).
-        #[arg(long)]
-        no_ipc: bool,
-    },
-}
-
-fn load_path(
-    path: Option<std::path::PathBuf>,
-    svg_scale: f64,
-    shape: Option<Shape>,
-) -> Result<Path, String> {
-    match (path, shape) {
-        (Some(file), _) => {
-            let mut p = Path::load(&file, svg_scale)
-                .map_err(|e| format!("--path {}: {e}", file.display()))?;
-            if file
-                .extension()
-                .is_some_and(|e| e.eq_ignore_ascii_case("svg"))
-            {
-                let (lo, hi) = p.bounding_box();
-                p = p.transformed(0.0, 1.0, STAGE_CENTRE - (lo + hi) * 0.5);
-            }
-            Ok(p)
-        }
-        (None, Some(s)) => Ok(Path::shape(s)),
-        (None, None) => Ok(Path::shape(Shape::Dog)),
-    }
+    Magpen(host::magpen::cli::MagPenArgs),
 }
 
 /// A flag that Ctrl-C sets: the loops check it and end cleanly (safe state first).
@@ -171,59 +107,9 @@ fn run(cli: Cli) -> Result<(), String> {
             eprintln!("{}", report.to_json());
             Ok(())
         }
-        Command::Magpen {
-            device,
-            path,
-            svg_scale,
-            shape,
-            controller,
-            user,
-            seed,
-            duration,
-            status_every,
-            record,
-            ipc_root,
-            no_ipc,
-        } => {
-            if device != "sim" {
-                return Err(format!(
-                    "--device {device}: this build drives the virtual MagPen only (`--device sim`); serial boards are not supported yet"
-                ));
-            }
-            if let Some(d) = duration.filter(|d| !(d.is_finite() && *d > 0.0)) {
-                return Err(format!(
-                    "--duration {d}: must be a positive number of seconds"
-                ));
-            }
-            if !(svg_scale.is_finite() && svg_scale > 0.0) {
-                return Err(format!("--svg-scale {svg_scale}: must be positive"));
-            }
-            let path = load_path(path, svg_scale, shape)?;
+        Command::Magpen(args) => {
             let stop = stop_on_ctrl_c()?;
-            let options = MagPenOptions {
-                path,
-                controller,
-                user,
-                seed,
-                duration,
-                status_every: (status_every > 0.0).then_some(status_every),
-                record,
-                ipc_root: (!no_ipc).then_some(ipc_root),
-            };
-            let stats = match magpen::run_sim(&options, &stop, &mut |line| eprintln!("{line}")) {
-                Ok(stats) => stats,
-                Err(e) => {
-                    // A board fault still ends with the figures of the run so far.
-                    if let host::magpen::HostError::Fault(_, stats) = &e {
-                        println!("{}", stats.to_json());
-                    }
-                    return Err(e.to_string());
-                }
-            };
-            let summary =
-                serde_json::to_string_pretty(&stats.to_json()).map_err(|e| e.to_string())?;
-            println!("{summary}");
-            Ok(())
+            finish(host::magpen::cli::run_cli(&args, &stop))
         }
     }
 }

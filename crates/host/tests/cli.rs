@@ -45,10 +45,30 @@ fn the_live_magpen_loop_keeps_its_rate_on_the_virtual_board() {
 
 #[test]
 fn refuses_what_it_cannot_do_with_a_reason() {
-    let cases: [(&[&str], &str); 4] = [
+    let cases: [(&[&str], &str); 6] = [
         (
             &["magpen", "--device", "/dev/ttyACM0"],
-            "virtual MagPen only",
+            "needs the pen's digitizer: --tablet",
+        ),
+        (
+            &["magpen", "--tablet", "/dev/input/event3"],
+            "use it with a serial board",
+        ),
+        (
+            &[
+                "magpen",
+                "--device",
+                "/dev/ttyACM-none",
+                "--tablet",
+                "/dev/null",
+                "--x-range",
+                "0,10",
+                "--y-range",
+                "0,10",
+                "--area",
+                "10,10",
+            ],
+            "not an event device",
         ),
         (&["magpen", "--duration=-1"], "--duration"),
         (&["magpen", "--path", "/no/such/file.csv"], "cannot read"),

@@ -1,6 +1,7 @@
-//! Serial boards end to end: `haptics virtual-board` serves a virtual Omni on a pty, and
-//! `haptics devices`, a [`SerialLink`] client in this test, or `haptics omni` talk to it as
-//! to a Teensy on `/dev/ttyACM0`.
+//! Serial boards end to end: `haptics virtual-board` serves a virtual Omni or MagPen on a
+//! pty, and `haptics devices`, a [`SerialLink`] client in this test, `haptics omni` or
+//! `haptics magpen` (reading the virtual tablet's FIFO) talk to it as to a Teensy on
+//! `/dev/ttyACM0`.
 
 use std::io::{BufRead, BufReader, Read};
 use std::process::{Child, Command, Stdio};
@@ -26,9 +27,13 @@ struct Board {
 
 impl Board {
     fn start(args: &[&str]) -> Board {
+        Board::start_kind("omni", args)
+    }
+
+    fn start_kind(kind: &str, args: &[&str]) -> Board {
         let mut child = haptics()
             .arg("virtual-board")
-            .arg("omni")
+            .arg(kind)
             .args(args)
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -82,6 +87,15 @@ impl Drop for Board {
             let _ = self.child.wait();
         }
     }
+}
+
+/// The tests that run a host loop in real time against a board take turns: two of them at
+/// once on a 2-core machine would measure each other.
+static LIVE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn live() -> std::sync::MutexGuard<'static, ()> {
+    LIVE.lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 fn temp_path(name: &str) -> std::path::PathBuf {
@@ -350,6 +364,7 @@ fn omni_on(path: &str, args: &[&str]) -> (serde_json::Value, Option<i32>, String
 
 #[test]
 fn haptics_omni_over_a_pty_tracks_the_board_s_true_tool() {
+    let _turn = live();
     let truth = temp_path("truth.csv");
     let poses = temp_path("poses.csv");
     let board = Board::start(&["--duration", "6", "--truth", truth.to_str().unwrap()]);
@@ -402,6 +417,7 @@ fn haptics_omni_over_a_pty_tracks_the_board_s_true_tool() {
 
 #[test]
 fn haptics_omni_counts_and_skips_garbage_on_the_serial_stream() {
+    let _turn = live();
     let board = Board::start(&[
         "--duration",
         "5",
@@ -422,6 +438,7 @@ fn haptics_omni_counts_and_skips_garbage_on_the_serial_stream() {
 
 #[test]
 fn haptics_omni_ends_in_the_safe_state_when_the_board_vanishes() {
+    let _turn = live();
     let board = Board::start(&["--vanish-after", "1.5"]);
     let started = Instant::now();
     let (s, code, err) = omni_on(&board.path, &["--duration", "10"]);
@@ -432,4 +449,186 @@ fn haptics_omni_ends_in_the_safe_state_when_the_board_vanishes() {
     // The port is gone, so the zero command could not be written; the summary says so, and
     // the board's watchdog (50 ms) is what cuts its coils.
     assert_eq!(s["safe_state_commanded"], false, "{s}");
+}
+
+/// The host flags that map `haptics virtual-board magpen --tablet`'s units back to the stage.
+const VIRTUAL_TABLET: [&str; 6] = [
+    "--x-range",
+    "0,20000",
+    "--y-range",
+    "0,15000",
+    "--area",
+    "200,150",
+];
+
+/// `haptics magpen` on a serial path with the tablet FIFO: its JSON summary, exit status and
+/// stderr.
+fn magpen_on(path: &str, tablet: &str, args: &[&str]) -> (serde_json::Value, Option<i32>, String) {
+    let out = haptics()
+        .args(["magpen", "--device", path, "--tablet", tablet])
+        .args(VIRTUAL_TABLET)
+        .args(["--status-every", "0", "--no-ipc"])
+        .args(args)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    let summary = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}\n{err}", String::from_utf8_lossy(&out.stdout)));
+    (summary, out.status.code(), err)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+#[test]
+fn haptics_magpen_over_a_pty_guides_the_pen_of_the_board_s_participant() {
+    let _turn = live();
+    let truth = temp_path("magpen-truth.csv");
+    let tablet = temp_path("tablet.fifo");
+    let board = Board::start_kind(
+        "magpen",
+        &[
+            "--shape",
+            "sinus",
+            "--duration",
+            "25",
+            "--tablet",
+            tablet.to_str().unwrap(),
+            "--truth",
+            truth.to_str().unwrap(),
+        ],
+    );
+    let (s, code, err) = magpen_on(
+        &board.path,
+        tablet.to_str().unwrap(),
+        &["--shape", "sinus", "--duration", "16"],
+    );
+    assert_eq!(code, Some(0), "{err}");
+    eprintln!("{s}");
+    // One whole stroke: the participant put the pen down once the magnet was parked, drew the
+    // sine, lifted the pen; the host guided meanwhile at 500 Hz from the tablet's samples.
+    assert!(s["strokes"].as_u64().unwrap() >= 1, "{s}");
+    // The rates say the loop ran at the tablet's pace (compute times are BENCHMARKS.md's).
+    let rate = |k: &str| s[k].as_f64().unwrap();
+    assert!((450.0..=510.0).contains(&rate("control_rate_hz")), "{s}");
+    assert!((480.0..=520.0).contains(&rate("pen_rate_hz")), "{s}");
+    assert_eq!(s["solve_failures"].as_u64(), Some(0), "{s}");
+    assert_eq!(s["bad_frames"].as_u64(), Some(0), "{s}");
+    drop(board);
+    // The board's truth while its participant drew: the pen near the path, and the magnet
+    // with the pen (a host that did not guide leaves it parked at the start).
+    let text = std::fs::read_to_string(&truth).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (drawing, mx, my, px, py, off) = (
+        col("drawing"),
+        col("magnet_x_m"),
+        col("magnet_y_m"),
+        col("pen_x_m"),
+        col("pen_y_m"),
+        col("pen_path_m"),
+    );
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| {
+            l.split(',')
+                .map(|v| v.parse().unwrap_or(f64::NAN))
+                .collect()
+        })
+        .filter(|r: &Vec<f64>| r[drawing] == 1.0)
+        .collect();
+    assert!(rows.len() > 3000, "{} rows drawn", rows.len());
+    let off_path = median(rows.iter().map(|r| r[off]).collect());
+    let magnet_pen = median(
+        rows.iter()
+            .map(|r| (r[mx] - r[px]).hypot(r[my] - r[py]))
+            .collect(),
+    );
+    eprintln!(
+        "MagPen over the pty: pen–path median {:.2} mm, magnet–pen median {:.2} mm",
+        off_path * 1e3,
+        magnet_pen * 1e3
+    );
+    // In-process evaluation (`magpen-experiments`, sinus, 12 participants): pen–path 2.51 mm
+    // guided, 3.47 mm unguided; over the pty 2.47 mm and magnet–pen 4.5 mm were seen. An
+    // unguided pen leaves the magnet parked at the start, tens of mm away.
+    assert!(off_path < 3.2e-3, "pen–path {} mm", off_path * 1e3);
+    assert!(magnet_pen < 8e-3, "magnet–pen {} mm", magnet_pen * 1e3);
+    std::fs::remove_file(&truth).ok();
+    std::fs::remove_file(&tablet).ok();
+}
+
+#[test]
+fn haptics_magpen_ends_in_the_safe_state_when_the_board_vanishes() {
+    let _turn = live();
+    let tablet = temp_path("vanish-tablet.fifo");
+    let board = Board::start_kind(
+        "magpen",
+        &["--vanish-after", "4", "--tablet", tablet.to_str().unwrap()],
+    );
+    let started = Instant::now();
+    let (s, code, err) = magpen_on(&board.path, tablet.to_str().unwrap(), &["--duration", "20"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("went away"), "{err}");
+    assert!(
+        started.elapsed() < Duration::from_secs(8),
+        "{:?}",
+        started.elapsed()
+    );
+    assert!(s["frames"].as_u64().unwrap() > 300, "{s}");
+    std::fs::remove_file(&tablet).ok();
+}
+
+#[test]
+fn haptics_magpen_refuses_an_omni_and_a_missing_tablet() {
+    let tablet = temp_path("omni-tablet.fifo");
+    // An Omni board behind the port: refused by kind, before anything moves.
+    let omni = Board::start(&["--duration", "10"]);
+    std::fs::write(&tablet, b"").unwrap();
+    let out = haptics()
+        .args([
+            "magpen",
+            "--device",
+            &omni.path,
+            "--tablet",
+            tablet.to_str().unwrap(),
+        ])
+        .args(VIRTUAL_TABLET)
+        .args(["--no-ipc", "--duration", "2"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("Omni") && err.contains("MagPen"), "{err}");
+    // No such tablet: named, with where to look.
+    let out = haptics()
+        .args([
+            "magpen",
+            "--device",
+            &omni.path,
+            "--tablet",
+            "/dev/input/event-none",
+        ])
+        .args(["--no-ipc"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("event-none") && err.contains("haptics digitizer"),
+        "{err}"
+    );
+    // A serial board without a tablet, and a tablet without a serial board.
+    for args in [
+        vec!["magpen", "--device", omni.path.as_str()],
+        vec!["magpen", "--tablet", "/dev/input/event0"],
+    ] {
+        let out = haptics().args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains("--tablet"), "{err}");
+    }
+    std::fs::remove_file(&tablet).ok();
 }

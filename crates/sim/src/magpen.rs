@@ -185,6 +185,12 @@ impl VirtualMagPen {
         self.pen = Some(AttachedPen { hand, digitizer });
     }
 
+    /// Lifts the pen off the paper (out of the digitizer's range): no more samples; the
+    /// samples still in flight are dropped.
+    pub fn detach_hand(&mut self) {
+        self.pen = None;
+    }
+
     /// The hand, if a pen is attached.
     pub fn hand(&self) -> Option<&Hand> {
         self.pen.as_ref().map(|p| &p.hand)

@@ -25,8 +25,11 @@
 //!   understands this build's commands; this is for testing a host's refusal.
 //!
 //! At exit the board prints `{"garbage_frames": n, ...}` ([`ServeReport::to_json`]) on
-//! stderr. Only the Omni is served today; a MagPen is one more [`BoardKind`] and one more
-//! [`Served`] implementation.
+//! stderr.
+//!
+//! `haptics virtual-board magpen` serves the virtual MagPen with simulated participants
+//! drawing `--shape`/`--path`; their pen reaches hosts through a virtual tablet, a FIFO of
+//! evdev records (`--tablet PATH`): see [`magpen`].
 
 use std::fmt;
 use std::io::{Read, Write};
@@ -43,11 +46,15 @@ use sim::{Pacer, VirtualDevice, VirtualOmni};
 
 use crate::board::VirtualBoard;
 
+pub mod magpen;
+
 /// Which virtual board to serve.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BoardKind {
     /// The virtual Omni-v2 with a simulated hand moving the tool (`host::omni::virtual_omni`).
     Omni,
+    /// The virtual MagPen with simulated participants and a virtual tablet ([`magpen`]).
+    MagPen,
 }
 
 impl std::str::FromStr for BoardKind {
@@ -55,10 +62,8 @@ impl std::str::FromStr for BoardKind {
     fn from_str(s: &str) -> Result<Self, String> {
         match s.to_ascii_lowercase().as_str() {
             "omni" => Ok(Self::Omni),
-            "magpen" => Err(
-                "magpen: not served on a pty yet (its pen samples come from a digitizer, not the serial stream); use `haptics magpen --device sim`".into(),
-            ),
-            _ => Err(format!("{s}: unknown board (omni)")),
+            "magpen" => Ok(Self::MagPen),
+            _ => Err(format!("{s}: unknown board (omni, magpen)")),
         }
     }
 }
@@ -66,7 +71,7 @@ impl std::str::FromStr for BoardKind {
 /// `haptics virtual-board` flags.
 #[derive(Args, Debug, Clone)]
 pub struct VirtualBoardArgs {
-    /// The board to serve: omni.
+    /// The board to serve: omni or magpen.
     pub kind: BoardKind,
     /// Also make this path a symlink to the pty (replaced if it is a symlink already).
     #[arg(long)]
@@ -92,6 +97,20 @@ pub struct VirtualBoardArgs {
     /// Label every frame with this protocol version (a board with other firmware).
     #[arg(long, value_name = "MAJOR.MINOR", value_parser = parse_version)]
     pub protocol: Option<ProtocolVersion>,
+    /// MagPen: write the participants' pen to this FIFO as evdev records (created if missing),
+    /// for `haptics magpen --tablet PATH --x-range 0,20000 --y-range 0,15000 --area 200,150`.
+    #[arg(long)]
+    pub tablet: Option<PathBuf>,
+    /// MagPen: the shape the participants draw (circle, line, spiral, sinus, ellipse, dog).
+    #[arg(long, conflicts_with = "path")]
+    pub shape: Option<mpcc::path::Shape>,
+    /// MagPen: the path the participants draw, a CSV (x,y in m) or an SVG file (1 mm per unit,
+    /// centred on the stage).
+    #[arg(long)]
+    pub path: Option<PathBuf>,
+    /// MagPen: the participants' profile: steady | variable | pausing | deviating.
+    #[arg(long, default_value = "steady")]
+    pub user: sim::UserProfile,
 }
 
 /// `1.0` → version 1.0.
@@ -123,6 +142,8 @@ pub struct ServeReport {
     pub vanished: bool,
     /// Simulated time the pacer dropped because this process fell behind (µs).
     pub dropped_sim_time_us: u64,
+    /// What the board adds ([`Served::report`]), e.g. the MagPen's strokes.
+    pub board: Option<serde_json::Value>,
 }
 
 impl ServeReport {
@@ -137,6 +158,7 @@ impl ServeReport {
             "vanished": self.vanished,
             "dropped_sim_time_us": self.dropped_sim_time_us,
             "path": self.path,
+            "board": self.board,
         })
     }
 }
@@ -157,6 +179,13 @@ pub enum ServeError {
         /// Why not.
         reason: String,
     },
+    /// `--tablet` could not be created or written.
+    Tablet {
+        /// The FIFO.
+        path: PathBuf,
+        /// Why not.
+        reason: String,
+    },
     /// `--truth` could not be written.
     Truth {
         /// The file.
@@ -173,6 +202,7 @@ impl fmt::Display for ServeError {
             Self::Board(e) => write!(f, "cannot build the board: {e}"),
             Self::Pty(e) => write!(f, "cannot create a pseudo-terminal: {e}"),
             Self::Link { path, reason } => write!(f, "--link {}: {reason}", path.display()),
+            Self::Tablet { path, reason } => write!(f, "--tablet {}: {reason}", path.display()),
             Self::Truth { path, reason } => write!(f, "--truth {}: {reason}", path.display()),
         }
     }
@@ -187,6 +217,14 @@ pub trait Served: VirtualBoard {
     /// The truth row (no newline) for a message the board just emitted, if it is a sensor
     /// frame.
     fn truth_row(&mut self, message: &DeviceMessage) -> Option<String>;
+    /// The first error of the board's own outputs (a tablet), which ends the serving.
+    fn take_error(&mut self) -> Option<ServeError> {
+        None
+    }
+    /// What the board adds to the exit report.
+    fn report(&self) -> Option<serde_json::Value> {
+        None
+    }
 }
 
 impl Served for VirtualOmni {
@@ -229,9 +267,30 @@ pub fn run_cli(
             "--garbage-every 0: must be at least 1 (a corrupt frame after every N-th frame)".into(),
         ));
     }
+    let magpen_only = [
+        ("--tablet", args.tablet.is_some()),
+        ("--shape", args.shape.is_some()),
+        ("--path", args.path.is_some()),
+    ];
     match args.kind {
         BoardKind::Omni => {
+            if let Some((flag, _)) = magpen_only.iter().find(|(_, given)| *given) {
+                return Err(ServeError::Options(format!(
+                    "{flag} is for the MagPen (`haptics virtual-board magpen`)"
+                )));
+            }
             let board = crate::omni::virtual_omni(args.seed).map_err(ServeError::Board)?;
+            serve(board, args, stop, ready)
+        }
+        BoardKind::MagPen => {
+            let reference = crate::magpen::cli::load_path(args.path.as_deref(), 1e-3, args.shape)
+                .map_err(ServeError::Options)?;
+            let board = magpen::ServedMagPen::new(
+                &reference,
+                args.user,
+                args.seed,
+                args.tablet.as_deref(),
+            )?;
             serve(board, args, stop, ready)
         }
     }
@@ -467,7 +526,7 @@ pub fn serve<B: Served>(
             out: &mut out,
             scratch: &mut scratch,
         });
-        if let Some(e) = out.error.take() {
+        if let Some(e) = out.error.take().or_else(|| board.take_error()) {
             break Err(e);
         }
         // Write what the pty takes now; the rest waits for the next period.
@@ -530,6 +589,7 @@ pub fn serve<B: Served>(
     report.garbage_frames = out.garbage_frames;
     report.dropped_bytes = out.dropped_bytes;
     report.dropped_sim_time_us = pacer.dropped_us();
+    report.board = board.report();
     result.map(|()| report)
 }
 

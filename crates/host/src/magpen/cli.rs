@@ -1,0 +1,184 @@
+//! The `haptics magpen` command line: flags → [`MagPenOptions`], a board and a pen source,
+//! the loop.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use clap::Args;
+use mpcc::eval::ControllerKind;
+use mpcc::path::{Path, STAGE_CENTRE, Shape};
+use protocol::device::DeviceKind;
+use sim::UserProfile;
+
+use super::boards::SerialMagPen;
+use super::pens::TabletPen;
+use super::{HostError, LoopStats, MagPenOptions};
+use crate::digitizer::{EvdevPen, MapArgs};
+use crate::omni::cli::Outcome;
+use crate::serial::SerialLink;
+
+/// `haptics magpen` flags.
+#[derive(Args, Debug, Clone)]
+pub struct MagPenArgs {
+    /// The board: `sim` (the virtual MagPen with simulated participants, in real time) or a
+    /// serial port (`/dev/ttyACM0`, or the pty of `haptics virtual-board magpen`).
+    #[arg(long, default_value = "sim")]
+    pub device: String,
+    /// The pen's digitizer, for a serial board: an event device (`/dev/input/eventN`,
+    /// `haptics digitizer` lists them), or a FIFO or file with an input_event stream.
+    #[arg(long)]
+    pub tablet: Option<PathBuf>,
+    /// Where the tablet lies on the stage (as for `haptics digitizer`).
+    #[command(flatten)]
+    pub map: MapArgs,
+    /// Reference from a CSV (x,y in m, MagPen frame) or an SVG file (centred on the stage).
+    #[arg(long, conflicts_with = "shape")]
+    pub path: Option<PathBuf>,
+    /// Metres per SVG user unit.
+    #[arg(long, default_value_t = 1e-3)]
+    pub svg_scale: f64,
+    /// One of the thesis's shapes: circle, line, spiral, sinus, ellipse, dog.
+    #[arg(long)]
+    pub shape: Option<Shape>,
+    /// mpcc | mpc | open-loop | pd | none.
+    #[arg(long, default_value = "mpcc")]
+    pub controller: ControllerKind,
+    /// The simulated user (`--device sim`): steady | variable | pausing | deviating.
+    #[arg(long, default_value = "steady")]
+    pub user: UserProfile,
+    /// First simulated participant (`--device sim`); each stroke takes the next.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Stop after this many seconds (default: run until Ctrl-C).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Seconds between status lines on stderr (0: none).
+    #[arg(long, default_value_t = 1.0)]
+    pub status_every: f64,
+    /// Record every stage to this MCAP file (opens in Foxglove).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Root of the IPC topics (`ROOT/magpen/pen`, …; references in on `ROOT/magpen/reference`).
+    #[arg(long, default_value = protocol::ipc::DEFAULT_ROOT)]
+    pub ipc_root: String,
+    /// Publish nothing over IPC (and take no references).
+    #[arg(long)]
+    pub no_ipc: bool,
+}
+
+/// The reference: `--path` (an SVG is centred on the stage), `--shape`, or the dog.
+pub fn load_path(
+    path: Option<&std::path::Path>,
+    svg_scale: f64,
+    shape: Option<Shape>,
+) -> Result<Path, String> {
+    match (path, shape) {
+        (Some(file), _) => {
+            let mut p = Path::load(file, svg_scale)
+                .map_err(|e| format!("--path {}: {e}", file.display()))?;
+            if file
+                .extension()
+                .is_some_and(|e| e.eq_ignore_ascii_case("svg"))
+            {
+                let (lo, hi) = p.bounding_box();
+                p = p.transformed(0.0, 1.0, STAGE_CENTRE - (lo + hi) * 0.5);
+            }
+            Ok(p)
+        }
+        (None, Some(s)) => Ok(Path::shape(s)),
+        (None, None) => Ok(Path::shape(Shape::Dog)),
+    }
+}
+
+impl MagPenArgs {
+    /// The loop's options, or what is wrong with the flags.
+    pub fn options(&self) -> Result<MagPenOptions, String> {
+        if let Some(d) = self.duration.filter(|d| !(d.is_finite() && *d > 0.0)) {
+            return Err(format!(
+                "--duration {d}: must be a positive number of seconds"
+            ));
+        }
+        if !(self.svg_scale.is_finite() && self.svg_scale > 0.0) {
+            return Err(format!("--svg-scale {}: must be positive", self.svg_scale));
+        }
+        if !(self.status_every.is_finite() && self.status_every >= 0.0) {
+            return Err(format!(
+                "--status-every {}: must be a number of seconds, 0 for none",
+                self.status_every
+            ));
+        }
+        match (self.device.as_str(), &self.tablet) {
+            ("sim", Some(_)) => {
+                return Err("--tablet reads a real pen: use it with a serial board (--device /dev/ttyACM0); the virtual MagPen brings its own simulated pen".into());
+            }
+            (d, None) if d != "sim" => {
+                return Err(format!(
+                    "--device {d}: a serial MagPen needs the pen's digitizer: --tablet /dev/input/eventN (`haptics digitizer` lists them)"
+                ));
+            }
+            _ => {}
+        }
+        Ok(MagPenOptions {
+            path: load_path(self.path.as_deref(), self.svg_scale, self.shape)?,
+            controller: self.controller,
+            user: self.user,
+            seed: self.seed,
+            duration: self.duration,
+            status_every: (self.status_every > 0.0).then_some(self.status_every),
+            record: self.record.clone(),
+            ipc_root: (!self.no_ipc).then(|| self.ipc_root.clone()),
+        })
+    }
+}
+
+/// Connects to the serial board at `device` and runs the loop with the tablet's pen.
+fn run_serial(
+    args: &MagPenArgs,
+    tablet: &std::path::Path,
+    options: &MagPenOptions,
+    stop: &Arc<AtomicBool>,
+    status: &mut dyn FnMut(&str),
+) -> Result<LoopStats, HostError> {
+    // The tablet first: a wrong path is found before the stage moves.
+    let pen = EvdevPen::open(tablet, &args.map.options()).map_err(HostError::Digitizer)?;
+    let mut link =
+        SerialLink::open(&args.device).map_err(|e| HostError::Open(args.device.clone(), e))?;
+    let connected = crate::connect::connect(
+        &mut link,
+        Some(DeviceKind::MagPen),
+        crate::connect::DEFAULT_TIMEOUT,
+    )
+    .map_err(HostError::Connect)?;
+    let board = SerialMagPen::new(link, connected.leftover);
+    super::run(board, &mut TabletPen::new(pen), options, stop, status)
+}
+
+/// Runs `haptics magpen`.
+pub fn run_cli(args: &MagPenArgs, stop: &Arc<AtomicBool>) -> Outcome {
+    let options = match args.options() {
+        Ok(o) => o,
+        Err(e) => {
+            return Outcome {
+                summary: None,
+                error: Some(e),
+            };
+        }
+    };
+    let mut status = |line: &str| eprintln!("{line}");
+    let result = match &args.tablet {
+        Some(tablet) => run_serial(args, tablet, &options, stop, &mut status),
+        None => super::run_sim(&options, stop, &mut status),
+    };
+    match result {
+        Ok(stats) => Outcome {
+            summary: Some(stats.to_json()),
+            error: None,
+        },
+        // A fault or a lost board still ends with the figures of the run so far.
+        Err(e) => Outcome {
+            summary: e.stats().map(LoopStats::to_json),
+            error: Some(e.to_string()),
+        },
+    }
+}
