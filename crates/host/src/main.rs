@@ -29,8 +29,9 @@ enum Command {
     VirtualBoard(host::virtual_board::VirtualBoardArgs),
     /// Prints the samples of one IPC topic (`omni/pose`, `haptics/magpen/status`, …).
     Echo(host::echo::EchoArgs),
-    /// Omni: a recording as the board, every stage republished on the IPC topics (re-tracked;
-    /// `--app` re-runs control too).
+    /// A recording replayed, every stage republished on the IPC topics: Omni (the recorded
+    /// frames as the board, re-tracked; `--app` re-runs control) or MagPen (the recorded pen
+    /// on the virtual MagPen, the guidance re-run: `--controller`).
     Replay(host::omni::cli::ReplayArgs),
     /// Omni: calibrate background, coil maps and tool moment; writes the tracker's DEVICE.json.
     Calibrate(host::calibrate::CalibrateArgs),

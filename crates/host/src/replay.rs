@@ -36,15 +36,22 @@ pub enum ReplayError {
     Io(std::io::Error),
     /// Not an MCAP file, or damaged before its first message.
     Mcap(String),
-    /// A `/omni/frame` message is not what `haptics omni --record` writes.
+    /// A message is not what `haptics omni|magpen --record` writes.
     Message {
-        /// Index of the message among the `/omni/frame` ones (from 0).
+        /// Its topic.
+        topic: &'static str,
+        /// Index of the message among those on its topic (from 0).
         index: usize,
         /// What was wrong.
         reason: String,
     },
-    /// No `/omni/frame` message at all.
-    NoFrames,
+    /// No message at all on the topic the replay needs.
+    Empty {
+        /// The topic.
+        topic: &'static str,
+        /// The command that records it.
+        recorder: &'static str,
+    },
 }
 
 impl fmt::Display for ReplayError {
@@ -52,11 +59,14 @@ impl fmt::Display for ReplayError {
         match self {
             Self::Io(e) => write!(f, "{e}"),
             Self::Mcap(e) => write!(f, "not a readable MCAP file: {e}"),
-            Self::Message { index, reason } => {
-                write!(f, "/omni/frame message {index}: {reason}")
-            }
-            Self::NoFrames => f.write_str(
-                "no /omni/frame messages (record one with `haptics omni --record FILE.mcap`)",
+            Self::Message {
+                topic,
+                index,
+                reason,
+            } => write!(f, "{topic} message {index}: {reason}"),
+            Self::Empty { topic, recorder } => write!(
+                f,
+                "no {topic} messages (record one with `{recorder} --record FILE.mcap`)"
             ),
         }
     }
@@ -64,9 +74,13 @@ impl fmt::Display for ReplayError {
 
 impl std::error::Error for ReplayError {}
 
-/// The frames recorded in the MCAP file at `path`, in order. A file cut short (the recorder
-/// killed) yields the frames up to its last complete chunk.
-pub fn read_omni_frames(path: &Path) -> Result<Vec<OmniFrame>, ReplayError> {
+/// Every message on `topic` (log time in ns, the JSON payload), in file order. A damaged tail
+/// (a chunk cut by a crash) ends the readable part.
+fn read_topic(
+    path: &Path,
+    topic: &'static str,
+    recorder: &'static str,
+) -> Result<Vec<(u64, serde_json::Value)>, ReplayError> {
     let bytes = std::fs::read(path).map_err(ReplayError::Io)?;
     if !bytes.starts_with(mcap::MAGIC) {
         return Err(ReplayError::Mcap(
@@ -76,27 +90,60 @@ pub fn read_omni_frames(path: &Path) -> Result<Vec<OmniFrame>, ReplayError> {
     let options = enumset::EnumSet::only(mcap::read::Options::IgnoreEndMagic);
     let stream = mcap::read::MessageStream::new_with_options(&bytes, options)
         .map_err(|e| ReplayError::Mcap(e.to_string()))?;
-    let mut frames = Vec::new();
+    let mut out = Vec::new();
     for message in stream {
-        // A damaged tail (a cut chunk) ends the readable part.
         let Ok(message) = message else { break };
-        if message.channel.topic != "/omni/frame" {
+        if message.channel.topic != topic {
             continue;
         }
-        let index = frames.len();
-        let value: serde_json::Value =
-            serde_json::from_slice(&message.data).map_err(|e| ReplayError::Message {
+        let value = serde_json::from_slice(&message.data).map_err(|e| ReplayError::Message {
+            topic,
+            index: out.len(),
+            reason: e.to_string(),
+        })?;
+        out.push((message.log_time, value));
+    }
+    if out.is_empty() {
+        return Err(ReplayError::Empty { topic, recorder });
+    }
+    Ok(out)
+}
+
+/// The board's frames in a recording of `haptics omni --record`, in order.
+pub fn read_omni_frames(path: &Path) -> Result<Vec<OmniFrame>, ReplayError> {
+    const TOPIC: &str = "/omni/frame";
+    read_topic(path, TOPIC, "haptics omni")?
+        .iter()
+        .enumerate()
+        .map(|(index, (_, v))| {
+            frame_from_json(v).map_err(|reason| ReplayError::Message {
+                topic: TOPIC,
                 index,
-                reason: e.to_string(),
-            })?;
-        frames.push(
-            frame_from_json(&value).map_err(|reason| ReplayError::Message { index, reason })?,
-        );
-    }
-    if frames.is_empty() {
-        return Err(ReplayError::NoFrames);
-    }
-    Ok(frames)
+                reason,
+            })
+        })
+        .collect()
+}
+
+/// The pen samples in a recording of `haptics magpen --record` (time in ns, position in m,
+/// MagPen frame), in order: the pen on the paper.
+pub fn read_magpen_pen(path: &Path) -> Result<Vec<(u64, [f64; 2])>, ReplayError> {
+    const TOPIC: &str = "/magpen/pen";
+    read_topic(path, TOPIC, "haptics magpen")?
+        .iter()
+        .enumerate()
+        .map(|(index, (t, v))| {
+            let p = &v["pose"]["position"];
+            match (p["x"].as_f64(), p["y"].as_f64()) {
+                (Some(x), Some(y)) if x.is_finite() && y.is_finite() => Ok((*t, [x, y])),
+                _ => Err(ReplayError::Message {
+                    topic: TOPIC,
+                    index,
+                    reason: "pose.position.x and .y must be finite numbers".into(),
+                }),
+            }
+        })
+        .collect()
 }
 
 /// One `/omni/frame` message back into the frame the board sent.

@@ -168,3 +168,81 @@ fn bad_recordings_are_refused_with_a_reason() {
     }
     std::fs::remove_file(&not_mcap).ok();
 }
+
+/// `haptics magpen --record` on the virtual MagPen, then `haptics replay` of it: every
+/// recorded pen sample drives the loop again (re-running the guidance), stroke for stroke.
+#[test]
+fn a_magpen_recording_replays_its_pen_through_the_guidance() {
+    let mcap = temp("magpen.mcap");
+    let root = format!("test-replay-{}", std::process::id());
+    let out = haptics()
+        .args([
+            "magpen",
+            "--device",
+            "sim",
+            "--shape",
+            "sinus",
+            "--duration",
+            "9",
+        ])
+        .args(["--status-every", "0", "--no-ipc", "--record"])
+        .arg(&mcap)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let live: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let recorded = host::replay::read_magpen_pen(&mcap).unwrap();
+    assert!(
+        recorded.len() > 2000,
+        "{} pen samples recorded",
+        recorded.len()
+    );
+    assert!(live["strokes"].as_u64().unwrap() >= 1, "{live}");
+    let started = std::time::Instant::now();
+    let out = haptics()
+        .arg("replay")
+        .arg(&mcap)
+        .args([
+            "--shape",
+            "sinus",
+            "--status-every",
+            "0",
+            "--ipc-root",
+            &root,
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let again: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // Every recorded sample was played, in strokes as recorded, and the replay ended by itself.
+    assert_eq!(
+        again["pen_samples"].as_u64(),
+        Some(recorded.len() as u64),
+        "{again}"
+    );
+    // A stroke the live run's `--duration` cut short ends in the replay when its pen does.
+    let (n_live, n_again) = (live["strokes"].as_u64(), again["strokes"].as_u64());
+    assert!(
+        n_again == n_live || n_again == n_live.map(|n| n + 1),
+        "{again} vs {live}"
+    );
+    assert_eq!(again["watchdog_trips"].as_u64(), Some(0), "{again}");
+    assert!(again["plans"].as_u64().unwrap() > 400, "{again}");
+    assert_eq!(again["solve_failures"].as_u64(), Some(0), "{again}");
+    assert!(started.elapsed().as_secs_f64() < 20.0);
+    // Pace `max` is refused for a MagPen recording, with the reason.
+    let out = haptics()
+        .arg("replay")
+        .arg(&mcap)
+        .args(["--pace", "max", "--ipc-root", &root])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("recorded pace"));
+    std::fs::remove_file(&mcap).ok();
+}

@@ -2,7 +2,6 @@
 //! the loop.
 
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use clap::Args;
@@ -137,7 +136,7 @@ fn run_serial(
     args: &MagPenArgs,
     tablet: &std::path::Path,
     options: &MagPenOptions,
-    stop: &Arc<AtomicBool>,
+    stop: &AtomicBool,
     status: &mut dyn FnMut(&str),
 ) -> Result<LoopStats, HostError> {
     // The tablet first: a wrong path is found before the stage moves.
@@ -155,7 +154,7 @@ fn run_serial(
 }
 
 /// Runs `haptics magpen`.
-pub fn run_cli(args: &MagPenArgs, stop: &Arc<AtomicBool>) -> Outcome {
+pub fn run_cli(args: &MagPenArgs, stop: &AtomicBool) -> Outcome {
     let options = match args.options() {
         Ok(o) => o,
         Err(e) => {
@@ -176,6 +175,60 @@ pub fn run_cli(args: &MagPenArgs, stop: &Arc<AtomicBool>) -> Outcome {
             error: None,
         },
         // A fault or a lost board still ends with the figures of the run so far.
+        Err(e) => Outcome {
+            summary: e.stats().map(LoopStats::to_json),
+            error: Some(e.to_string()),
+        },
+    }
+}
+
+/// `haptics replay` of a MagPen recording: the recorded pen (what the person drew, at its
+/// recorded pace) drives the loop on the virtual MagPen, re-running the guidance
+/// (`--controller`) and publishing every stage on the IPC topics, so that controllers can be
+/// compared on the same strokes. The virtual stage moves; the recorded pen does not feel it.
+pub fn run_replay(
+    args: &crate::omni::cli::ReplayArgs,
+    pen: Vec<(u64, [f64; 2])>,
+    stop: &AtomicBool,
+) -> Outcome {
+    let fail = |e: String| Outcome {
+        summary: None,
+        error: Some(e),
+    };
+    if args.pace != "recorded" {
+        return fail(
+            "--pace max: a MagPen recording replays at its recorded pace (the stage it drives is simulated in real time)"
+                .into(),
+        );
+    }
+    if args.poses.is_some() {
+        return fail("--poses is for Omni recordings".into());
+    }
+    let path = match load_path(args.path.as_deref(), 1e-3, args.shape) {
+        Ok(p) => p,
+        Err(e) => return fail(e),
+    };
+    let options = MagPenOptions {
+        path,
+        controller: args.controller,
+        user: UserProfile::Steady,
+        seed: 1,
+        duration: None,
+        status_every: (args.status_every > 0.0).then_some(args.status_every),
+        record: None,
+        ipc_root: Some(args.ipc_root.clone()),
+    };
+    let board = match mpcc::eval::virtual_board() {
+        Ok(b) => super::boards::PacedMagPen::new(b),
+        Err(e) => return fail(format!("virtual MagPen: {e:?}")),
+    };
+    let mut recorded = super::pens::RecordedPen::new(pen);
+    let mut status = |line: &str| eprintln!("{line}");
+    match super::run(board, &mut recorded, &options, stop, &mut status) {
+        Ok(stats) => Outcome {
+            summary: Some(stats.to_json()),
+            error: None,
+        },
         Err(e) => Outcome {
             summary: e.stats().map(LoopStats::to_json),
             error: Some(e.to_string()),

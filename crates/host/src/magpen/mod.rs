@@ -22,7 +22,6 @@ pub mod cli;
 pub mod pens;
 
 use std::fmt;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -268,7 +267,6 @@ impl Publishing {
 
 /// One stroke's state: from the pen touching down to its lift.
 struct Stroke {
-    controller: Box<dyn mpcc::controller::Controller>,
     filter: PenFilter,
     /// The stroke's time origin on the pen's clock (µs): its first reading in contact.
     t0_us: u64,
@@ -286,7 +284,7 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
     board: B,
     pen: &mut P,
     options: &MagPenOptions,
-    stop: &Arc<AtomicBool>,
+    stop: &AtomicBool,
     status: &mut dyn FnMut(&str),
 ) -> Result<LoopStats, HostError> {
     let setup = EvalSetup::new(
@@ -302,19 +300,8 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
     if !mpcc::eval::within_travel(&path, &limits) {
         return Err(HostError::OutsideTravel);
     }
-    let mut link = StageLink::new(board);
-    let tick = LOOP_PERIOD;
-    // Homing runs in real time too (a real board takes that long).
-    let homing_period = Duration::from_secs_f64(cfg.dt);
-    link.connect(
-        &mut |b: &mut B| b.wait_until(Instant::now() + homing_period),
-        3_000,
-    )
-    .map_err(HostError::Session)?;
-
-    // Pen readings from before the board was ready are not part of any stroke.
-    pen.poll(link.transport_mut(), &mut Vec::new())?;
-
+    // Everything that takes time is set up before the board is: once homed, it expects a
+    // command at least every 50 ms (its watchdog).
     let topics = match &options.ipc_root {
         Some(root) => Some(
             crate::ipc::Bus::new(root)
@@ -332,6 +319,22 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
         Some(file) => Some(MagPenRecorder::create(file).map_err(HostError::Record)?),
         None => None,
     };
+    let mut controller = options
+        .controller
+        .build(cfg, setup.reference_speed, 1)
+        .map_err(|e| HostError::Controller(e.to_string()))?;
+    let mut link = StageLink::new(board);
+    let tick = LOOP_PERIOD;
+    // Homing runs in real time too (a real board takes that long).
+    let homing_period = Duration::from_secs_f64(cfg.dt);
+    link.connect(
+        &mut |b: &mut B| b.wait_until(Instant::now() + homing_period),
+        3_000,
+    )
+    .map_err(HostError::Session)?;
+
+    // Pen readings from before the board was ready are not part of any stroke.
+    pen.poll(link.transport_mut(), &mut Vec::new())?;
     let mut stats = LoopStats::default();
     let mut ended: Option<HostError> = None;
     let wall0 = Instant::now();
@@ -381,11 +384,8 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
             let p = Vector2::new(r.position_m[0], r.position_m[1]);
             // The pen touching down starts a stroke: a fresh controller and filter.
             if r.contact && stroke.is_none() {
+                controller.reset();
                 stroke = Some(Stroke {
-                    controller: options
-                        .controller
-                        .build(cfg, setup.reference_speed, 1)
-                        .map_err(|e| HostError::Controller(e.to_string()))?,
                     filter: PenFilter::new(PenFilterConfig::default()),
                     t0_us: r.time_us,
                     started,
@@ -416,9 +416,12 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
                 m.contact = u8::from(r.contact);
                 pubs.check(topics.publish_pen(&m));
             }
-            record(&mut recorder, &mut stats, |rec| {
-                rec.pen(rec.now_ns().saturating_sub(age_ns), p)
-            });
+            // The recording holds the pen on the paper (what a replay plays back).
+            if r.contact {
+                record(&mut recorder, &mut stats, |rec| {
+                    rec.pen(rec.now_ns().saturating_sub(age_ns), p)
+                });
+            }
         }
         // A watchdog trip means this host was late (the board saw no command for 50 ms):
         // the board is already safe; clear it and go on, counting it. Any other fault
@@ -445,9 +448,7 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
                 r.points.iter().map(|p| Vector2::new(p[0], p[1])).collect();
             match mpcc::path::Path::from_points(&points, r.closed) {
                 Ok(new) if mpcc::eval::within_travel(&new, &limits) => {
-                    if let Some(s) = stroke.as_mut() {
-                        s.controller.replace_reference(&path, &new);
-                    }
+                    controller.replace_reference(&path, &new);
                     path = new;
                     stats.references += 1;
                 }
@@ -482,6 +483,7 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
                 .duration
                 .is_some_and(|d| wall0.elapsed().as_secs_f64() >= d)
                 || stop.load(Ordering::Relaxed)
+                || pen.finished()
             {
                 break;
             }
@@ -500,7 +502,7 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
             .last_plan
             .is_none_or(|t| time - t >= cfg.dt - 0.5 * tick.as_secs_f64());
         let command = if planning {
-            let (command, info) = s.controller.step(&obs);
+            let (command, info) = controller.step(&obs);
             if let Some(theta) = info.setpoint_theta {
                 let sp = path.point(theta).position;
                 record(&mut recorder, &mut stats, |r| r.setpoint(r.now_ns(), sp));
@@ -508,7 +510,7 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
             stats.plans += 1;
             stats.solve_failures += u64::from(info.failed);
             if let Some((_, topics, pubs)) = topics.as_mut() {
-                s.controller.plan(&mut plan_stages);
+                controller.plan(&mut plan_stages);
                 let mut m = protocol::ipc::MagPenPlanSample::ZERO;
                 m.t_ns = crate::ipc::monotonic_ns();
                 let n = plan_stages.len().min(protocol::ipc::PLAN_MAX);
@@ -524,7 +526,7 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
             s.last_plan = Some(time);
             command
         } else {
-            s.controller
+            controller
                 .interpolate(s.last_plan.map_or(0.0, |t| time - t))
                 .or(s.last_command)
                 .unwrap_or_else(|| safe_command(&limits, stage_p, 0.0, cfg.dt))
@@ -654,7 +656,7 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
 /// Runs the loop on the virtual MagPen in this process with simulated participants.
 pub fn run_sim(
     options: &MagPenOptions,
-    stop: &Arc<AtomicBool>,
+    stop: &AtomicBool,
     status: &mut dyn FnMut(&str),
 ) -> Result<LoopStats, HostError> {
     let device = mpcc::eval::virtual_board()

@@ -1,6 +1,7 @@
 //! Where the MagPen loop's pen samples come from: the simulated user drawing on the virtual
-//! MagPen ([`SimulatedUser`]), or a tablet read through evdev ([`TabletPen`], a real digitizer
-//! or the virtual one `haptics virtual-board magpen --tablet FIFO` writes).
+//! MagPen ([`SimulatedUser`]), a tablet read through evdev ([`TabletPen`], a real digitizer
+//! or the virtual one `haptics virtual-board magpen --tablet FIFO` writes), or a recording
+//! ([`RecordedPen`]).
 //!
 //! A stroke is what happens between the pen touching down and it being lifted: the loop
 //! starts guiding at the first reading in contact and ends the stroke after
@@ -35,6 +36,10 @@ pub trait PenSource<B> {
     /// puts the pen down here. A person does so when they like.
     fn parked(&mut self, _board: &mut B, _path: &Path) -> Result<(), HostError> {
         Ok(())
+    }
+    /// Nothing more will come (a recording played to its end); a live pen never is.
+    fn finished(&self) -> bool {
+        false
     }
 }
 
@@ -132,5 +137,70 @@ impl<B> PenSource<B> for TabletPen {
 
     fn now_us(&self, _board: &B) -> u64 {
         crate::ipc::monotonic_ns() / 1_000
+    }
+}
+
+/// A recording's pen (`haptics magpen --record`, the `/magpen/pen` samples) played back at
+/// its recorded pace, for re-running control on what a person drew (`haptics replay`).
+/// Playback starts when the magnet is first parked; the recorded pauses between strokes are
+/// kept (a gap of [`super::PEN_UP_ENDS_STROKE`] or more ends a stroke, as it did live). The
+/// board does not move this pen: it replays what the hand did under the recorded guidance.
+pub struct RecordedPen {
+    /// Times (ns, the recording's clock) and positions.
+    samples: Vec<(u64, [f64; 2])>,
+    next: usize,
+    /// When playback started.
+    started: Option<std::time::Instant>,
+}
+
+impl RecordedPen {
+    /// Plays `samples` (time-ordered; an empty recording plays nothing and is finished).
+    pub fn new(samples: Vec<(u64, [f64; 2])>) -> Self {
+        Self {
+            samples,
+            next: 0,
+            started: None,
+        }
+    }
+
+    fn elapsed_us(&self) -> u64 {
+        self.started.map_or(0, |t| {
+            u64::try_from(t.elapsed().as_micros()).unwrap_or(u64::MAX)
+        })
+    }
+}
+
+impl<B> PenSource<B> for RecordedPen {
+    fn poll(&mut self, _board: &mut B, out: &mut Vec<PenReading>) -> Result<(), HostError> {
+        let (Some(_), Some(&(t0, _))) = (self.started, self.samples.first()) else {
+            return Ok(());
+        };
+        let now = self.elapsed_us();
+        while let Some(&(t, p)) = self.samples.get(self.next) {
+            let at = t.saturating_sub(t0) / 1_000;
+            if at > now {
+                break;
+            }
+            out.push(PenReading {
+                time_us: at,
+                position_m: p,
+                contact: true,
+            });
+            self.next += 1;
+        }
+        Ok(())
+    }
+
+    fn now_us(&self, _board: &B) -> u64 {
+        self.elapsed_us()
+    }
+
+    fn parked(&mut self, _board: &mut B, _path: &Path) -> Result<(), HostError> {
+        self.started.get_or_insert_with(std::time::Instant::now);
+        Ok(())
+    }
+
+    fn finished(&self) -> bool {
+        self.next >= self.samples.len()
     }
 }

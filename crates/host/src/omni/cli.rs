@@ -396,7 +396,7 @@ pub fn run_cli(args: &OmniArgs, stop: &AtomicBool) -> Outcome {
 /// `haptics replay` flags.
 #[derive(Args, Debug, Clone)]
 pub struct ReplayArgs {
-    /// An MCAP file written by `haptics omni --record`.
+    /// An MCAP file written by `haptics omni --record` or `haptics magpen --record`.
     pub file: PathBuf,
     /// `recorded` (the recording's pace) or `max` (every frame, as fast as it goes).
     #[arg(long, default_value = "recorded", value_parser = ["recorded", "max"])]
@@ -413,6 +413,16 @@ pub struct ReplayArgs {
     /// Seconds between status lines on stderr (0: none).
     #[arg(long, default_value_t = 1.0)]
     pub status_every: f64,
+    /// MagPen recordings: the guidance re-run on the recorded pen (mpcc | mpc | open-loop | pd |
+    /// none).
+    #[arg(long, default_value = "mpcc")]
+    pub controller: mpcc::eval::ControllerKind,
+    /// MagPen recordings: the reference drawn, as recorded (`--shape NAME`; default dog).
+    #[arg(long, conflicts_with = "path")]
+    pub shape: Option<mpcc::path::Shape>,
+    /// MagPen recordings: the reference drawn, a CSV or SVG file, as recorded.
+    #[arg(long)]
+    pub path: Option<PathBuf>,
 }
 
 /// `haptics replay FILE.mcap`: the recording stands in for the board and the Omni loop runs
@@ -420,6 +430,17 @@ pub struct ReplayArgs {
 /// poses (and, with `--app`, the commands) re-computed by this build. The same as `haptics
 /// omni --device replay:FILE.mcap`, with tracking only by default.
 pub fn run_replay(args: &ReplayArgs, stop: &AtomicBool) -> Outcome {
+    // A MagPen recording has pen samples; an Omni one has none (and board frames instead).
+    match crate::replay::read_magpen_pen(&args.file) {
+        Ok(pen) => return crate::magpen::cli::run_replay(args, pen, stop),
+        Err(crate::replay::ReplayError::Empty { .. }) => {}
+        Err(e) => {
+            return Outcome {
+                summary: None,
+                error: Some(format!("{}: {e}", args.file.display())),
+            };
+        }
+    }
     #[derive(clap::Parser)]
     struct Flags {
         #[command(flatten)]
