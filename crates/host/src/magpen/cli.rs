@@ -165,16 +165,20 @@ pub fn run_cli(args: &MagPenArgs, stop: &AtomicBool) -> Outcome {
         }
     };
     let mut status = |line: &str| eprintln!("{line}");
-    let result = match &args.tablet {
+    outcome(match &args.tablet {
         Some(tablet) => run_serial(args, tablet, &options, stop, &mut status),
         None => super::run_sim(&options, stop, &mut status),
-    };
+    })
+}
+
+/// The loop's result for `main`: a fault or a lost board still ends with the figures of the
+/// run so far.
+fn outcome(result: Result<LoopStats, HostError>) -> Outcome {
     match result {
         Ok(stats) => Outcome {
             summary: Some(stats.to_json()),
             error: None,
         },
-        // A fault or a lost board still ends with the figures of the run so far.
         Err(e) => Outcome {
             summary: e.stats().map(LoopStats::to_json),
             error: Some(e.to_string()),
@@ -224,14 +228,11 @@ pub fn run_replay(
     };
     let mut recorded = super::pens::RecordedPen::new(pen);
     let mut status = |line: &str| eprintln!("{line}");
-    match super::run(board, &mut recorded, &options, stop, &mut status) {
-        Ok(stats) => Outcome {
-            summary: Some(stats.to_json()),
-            error: None,
-        },
-        Err(e) => Outcome {
-            summary: e.stats().map(LoopStats::to_json),
-            error: Some(e.to_string()),
-        },
-    }
+    outcome(super::run(
+        board,
+        &mut recorded,
+        &options,
+        stop,
+        &mut status,
+    ))
 }

@@ -451,6 +451,16 @@ fn remove_symlink(path: &Path) -> Result<(), String> {
     }
 }
 
+/// A pty read or write that moved nothing this time (try again next period).
+fn nothing_yet(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        std::io::ErrorKind::TimedOut
+            | std::io::ErrorKind::WouldBlock
+            | std::io::ErrorKind::Interrupted
+    )
+}
+
 /// Serves `board` on a new pty until `stop`, `--duration` or `--vanish-after`.
 pub fn serve<B: Served>(
     mut board: B,
@@ -537,13 +547,7 @@ pub fn serve<B: Served>(
                     out.queue.drain(..n);
                     report.board_bytes += n as u64;
                 }
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        std::io::ErrorKind::TimedOut
-                            | std::io::ErrorKind::WouldBlock
-                            | std::io::ErrorKind::Interrupted
-                    ) => {}
+                Err(e) if nothing_yet(&e) => {}
                 Err(e) => break Err(ServeError::Pty(format!("writing to the pty: {e}"))),
             }
         }
@@ -559,13 +563,7 @@ pub fn serve<B: Served>(
                 board.write_bytes(bytes);
                 report.host_bytes += n as u64;
             }
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::TimedOut
-                        | std::io::ErrorKind::WouldBlock
-                        | std::io::ErrorKind::Interrupted
-                ) => {}
+            Err(e) if nothing_yet(&e) => {}
             Err(e) => break Err(ServeError::Pty(format!("reading from the pty: {e}"))),
         }
     };
