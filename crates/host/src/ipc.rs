@@ -298,7 +298,9 @@ impl Bus {
                 name: name.clone(),
                 error,
             })?;
+        let spare = port.loan_uninit().ok();
         Ok(Publisher {
+            spare,
             service,
             port,
             name,
@@ -385,6 +387,9 @@ impl PublisherCounters {
 
 /// A typed publisher that stamps `seq` and counts what it could not deliver.
 pub struct Publisher<T: IpcPayload + ZeroCopySend + fmt::Debug> {
+    /// The next sample, loaned after each send so that a publish is only write + send (the
+    /// loan is off the latency path). Declared first: dropped before the port.
+    spare: Option<iceoryx2::sample_mut_uninit::SampleMutUninit<Svc, core::mem::MaybeUninit<T>, ()>>,
     service: PubSubFactory<Svc, T, ()>,
     port: IoxPublisher<Svc, T, ()>,
     name: String,
@@ -412,7 +417,11 @@ impl<T: IpcPayload + ZeroCopySend + fmt::Debug> Publisher<T> {
     pub fn publish(&mut self, sample: &T) -> Result<u64, IpcError> {
         let seq = self.next_seq;
         self.next_seq = self.next_seq.wrapping_add(1);
-        let loaned = match self.port.loan_uninit() {
+        let loaned = match self
+            .spare
+            .take()
+            .map_or_else(|| self.port.loan_uninit(), Ok)
+        {
             Ok(s) => s,
             Err(error) => {
                 self.failed += 1;
@@ -424,7 +433,9 @@ impl<T: IpcPayload + ZeroCopySend + fmt::Debug> Publisher<T> {
         };
         let mut sample = loaned.write_payload(*sample);
         sample.payload_mut().set_seq(seq);
-        match sample.send() {
+        let sent = sample.send();
+        self.spare = self.port.loan_uninit().ok();
+        match sent {
             Ok(_) => {
                 self.published += 1;
                 Ok(seq)
