@@ -327,6 +327,51 @@ impl PyEnv {
         self.env.task().n_slots()
     }
 
+    /// Number of clickable elements (items and controls).
+    #[getter]
+    fn n_elements(&self) -> usize {
+        self.env.task().n_elements()
+    }
+
+    /// Number of attributes (`n_attr` of `E_gd`).
+    #[getter]
+    fn n_attributes(&self) -> usize {
+        self.env.task().n_attributes()
+    }
+
+    /// The element each slot shows now (`None`: the slot is empty); what a UI draws.
+    fn slot_elements(&self) -> Vec<Option<usize>> {
+        let t = self.env.task();
+        (0..t.n_slots()).map(|s| t.slot_element(s)).collect()
+    }
+
+    /// Human-readable name of an element, e.g. `"shoes:red"` or `"Next"`.
+    fn element_label(&self, element: usize) -> PyResult<String> {
+        let t = self.env.task();
+        if element >= t.n_elements() {
+            return Err(PyValueError::new_err(format!(
+                "element {element} is out of range; the task has {} elements",
+                t.n_elements()
+            )));
+        }
+        Ok(t.element_label(element))
+    }
+
+    /// The input `x` and the goal `g` encodings (one-hot per attribute for the attribute
+    /// tasks), as `(x, g)` float32 arrays.
+    #[allow(clippy::type_complexity)]
+    fn input_goal<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
+        let t = self.env.task();
+        let mut x = vec![0f32; t.input_dim()];
+        let mut g = vec![0f32; t.input_dim()];
+        t.write_input(&mut x);
+        t.write_goal(&mut g);
+        (PyArray1::from_vec(py, x), PyArray1::from_vec(py, g))
+    }
+
     /// `("discrete", n)`, `("multi_discrete", nvec)` or `("box", low, high, len)`.
     fn action_space_spec<'py>(
         &self,
