@@ -141,6 +141,20 @@ class VectorEnv:
         """Uniformly random valid actions for every agent and environment."""
         return self._native.sample_actions()
 
+    def reference_actions(self, interface: str = "static") -> dict[str, np.ndarray]:
+        """The reference policies' actions for every environment, from its current state.
+
+        ``"interface"`` ``(n, L)`` int64 is the ``interface`` policy's action (``"static"``,
+        ``"random"`` drawn from the vector env's own seeded generator, or ``"oracle"``, which
+        reads the goal); ``"user"`` ``(n,)`` int64 is the scripted user's target slot and,
+        with ``learned_motor=True``, ``"user_motor"`` ``(n, 3)`` float32 the scripted motor
+        action. Only the array of the acting agent (``turn``) is meaningful, because the
+        scripted user reads the UI as it is now: call once per ``step`` and pass the result
+        on, e.g. ``v.step(v.reference_actions("oracle"))``. An unknown name raises
+        ``ValueError``.
+        """
+        return self._native.reference_actions(interface)
+
     def set_curriculum_mean(self, mean: float | None) -> None:
         """Curriculum hook for every environment (takes effect at each one's next reset)."""
         self._native.set_curriculum_mean(mean)

@@ -14,7 +14,9 @@
 
 use marlui_env::config::{self, Value};
 use marlui_env::vec_env::BatchError;
-use marlui_env::{ActionError, Agent, BatchOut, ConfigError, Env, Phase, Space, Task, VecEnv};
+use marlui_env::{
+    ActionError, Agent, BatchOut, ConfigError, Env, InterfacePolicy, Phase, Space, Task, VecEnv,
+};
 use numpy::ndarray::Array3;
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
@@ -590,6 +592,12 @@ impl PyEnv {
         v.into_pyarray(py)
     }
 
+    /// Whether the current goal is in the training set of the goal split (`goal_fraction`,
+    /// `goal_split_seed`); `None` for tasks without goal splits.
+    fn goal_in_training_set(&self) -> Option<bool> {
+        self.env.goal_in_training_set()
+    }
+
     /// The scripted user's target slot for the UI it sees now.
     fn scripted_user(&self) -> usize {
         self.env.scripted_user_action()
@@ -922,6 +930,47 @@ impl PyVecEnv {
             trunc.set_item("user_motor", &outs.tr)?;
         }
         Ok((outs.obs_dict(py)?, rew, term, trunc, outs.info_dict(py)?))
+    }
+
+    /// The reference policies' actions for every environment from its current state:
+    /// `"interface"` `(n, L)` int64 from `interface` (`"static"`, `"random"` — drawn from the
+    /// vector env's own generator — or `"oracle"`), `"user"` `(n,)` int64 the scripted user,
+    /// and with the learned motor level `"user_motor"` `(n, 3)` float32 the scripted motor.
+    /// Only the acting agent's (`turn`) array is meaningful: the scripted user reads the UI
+    /// as it is now. An unknown policy name is a `ValueError` naming the choices.
+    #[pyo3(signature = (interface = "static"))]
+    fn reference_actions<'py>(
+        &mut self,
+        py: Python<'py>,
+        interface: &str,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let policy = InterfacePolicy::from_name(interface).map_err(PyValueError::new_err)?;
+        let n = self.venv.len();
+        let l = self.venv.interface_len();
+        let learned = self.venv.learned_motor();
+        let mut ia = vec![0i64; n * l];
+        let mut ua = vec![0i64; n];
+        let mut ma = vec![0f32; if learned { 3 * n } else { 0 }];
+        let venv = &mut self.venv;
+        py.detach(|| venv.reference_actions(policy, &mut ia, &mut ua, &mut ma))
+            .map_err(config_err)?;
+        let d = PyDict::new(py);
+        d.set_item(
+            "interface",
+            numpy::ndarray::Array2::from_shape_vec((n, l), ia)
+                .map_err(value_err)?
+                .into_pyarray(py),
+        )?;
+        d.set_item("user", ua.into_pyarray(py))?;
+        if learned {
+            d.set_item(
+                "user_motor",
+                numpy::ndarray::Array2::from_shape_vec((n, 3), ma)
+                    .map_err(value_err)?
+                    .into_pyarray(py),
+            )?;
+        }
+        Ok(d)
     }
 
     /// Valid uniformly random actions for every agent and environment (from the vector env's

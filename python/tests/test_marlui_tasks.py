@@ -92,3 +92,25 @@ def test_learned_motor_turns_in_the_vector_env() -> None:
     bad = {"user_motor": np.full((n, 3), 1.5, dtype=np.float32)}
     with pytest.raises(ValueError, match="'user_motor'.*Box"):
         v.step(bad)
+
+
+def test_goal_holdout_resets_steps_and_rejects_bad_values() -> None:
+    v = marlui.vector_env(
+        "character_creation", 8, goal_fraction=0.5, goal_holdout=True, goal_split_seed=1
+    )
+    v.reset(seed=0)
+    for _ in range(40):
+        v.step(v.sample_actions())
+    # Every drawn goal is a held-out one, and the training run's goals are the others.
+    for holdout in (False, True):
+        env = marlui.parallel_env(
+            "photo_menu", goal_fraction=0.5, goal_split_seed=1, goal_holdout=holdout
+        )
+        for seed in range(20):
+            env.reset(seed=seed)
+            assert env._native.goal_in_training_set() is (not holdout)
+    for bad in ({"goal_fraction": 0.0}, {"goal_fraction": 1.5}, {"goal_holdout": True}):
+        with pytest.raises(ValueError, match="goal_fraction|empty"):
+            marlui.vector_env("character_creation", 8, **bad)
+    with pytest.raises(ValueError, match="goal_split_seed"):
+        marlui.vector_env("photo_menu", 2, goal_fraction=0.5, goal_split_seed=-1)

@@ -144,3 +144,33 @@ def test_step_releases_the_gil() -> None:
     # runs (apart from one switch interval at the start).
     assert elapsed > 0.02 or single > 0.02, "step too short to judge"
     assert during > 1000, during
+
+
+def test_reference_actions_shapes_oracle_counts_and_bad_name() -> None:
+    n, k = 64, 3
+    v = marlui.vector_env(num_envs=n, endpoint_noise=False, iad=k)
+    v.reset(seed=3)
+    for policy in ("static", "random", "oracle"):
+        a = v.reference_actions(policy)
+        assert set(a) == {"interface", "user"}
+        assert a["interface"].shape == (n, 3) and a["interface"].dtype == np.int64
+        assert a["user"].shape == (n,) and a["user"].dtype == np.int64
+        for i in range(n):
+            assert v.single_action_space("interface").contains(a["interface"][i])
+            assert v.single_action_space("user").contains(a["user"][i])
+    assert (v.reference_actions()["interface"] == 0).all(), "static by default"
+    # Oracle + scripted user: every episode ends in exactly k user actions.
+    for cycle in range(k):
+        v.step(v.reference_actions("oracle"))
+        assert v.turn == "user"
+        _, _, term, trunc, infos = v.step(v.reference_actions("oracle"))
+        assert not trunc["user"].any()
+        assert term["user"].all() == (cycle == k - 1)
+        assert not term["user"].any() or cycle == k - 1
+    assert infos["success"].all() and (infos["n_actions"] == k).all()
+    with pytest.raises(ValueError, match="'static', 'random' or 'oracle'"):
+        v.reference_actions("greedy")
+    m = marlui.vector_env("out_of_reach", num_envs=4)
+    m.reset(seed=0)
+    a = m.reference_actions("oracle")
+    assert a["user_motor"].shape == (4, 3) and a["user_motor"].dtype == np.float32

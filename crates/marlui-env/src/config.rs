@@ -3,8 +3,8 @@
 
 use crate::env::{ConfigError, EnvConfig, InitialState};
 use crate::task::{
-    AnyTask, BlockBuilding, BlockConfig, CharacterConfig, CharacterCreation, NumberEntry,
-    OutOfReach, PhotoConfig, PhotoMenu, ReachConfig,
+    AnyTask, BlockBuilding, BlockConfig, CharacterConfig, CharacterCreation, GoalSplit,
+    NumberEntry, OutOfReach, PhotoConfig, PhotoMenu, ReachConfig,
 };
 use crate::user::{GoalErrorCounting, LearnedMotorConfig};
 
@@ -61,8 +61,21 @@ pub const COMMON_KEYS: &[&str] = &[
 
 fn task_keys(task: &str) -> &'static [&'static str] {
     match task {
-        "character_creation" => &["n_attr", "n_per_attr", "n_toolbar"],
-        "photo_menu" => &["n_attr", "n_per_attr"],
+        "character_creation" => &[
+            "n_attr",
+            "n_per_attr",
+            "n_toolbar",
+            "goal_fraction",
+            "goal_split_seed",
+            "goal_holdout",
+        ],
+        "photo_menu" => &[
+            "n_attr",
+            "n_per_attr",
+            "goal_fraction",
+            "goal_split_seed",
+            "goal_holdout",
+        ],
         "block_building" => &["n_columns", "n_levels"],
         "out_of_reach" => &["n_objects"],
         _ => &[],
@@ -99,6 +112,25 @@ impl Params<'_> {
             None | Some(Value::None) => Ok(None),
             _ => self.size(key, 0).map(Some),
         }
+    }
+    fn seed(&self, key: &str, default: u64) -> Result<u64, ConfigError> {
+        match self.get(key) {
+            None | Some(Value::None) => Ok(default),
+            Some(Value::Int(i)) if *i >= 0 => Ok(*i as u64),
+            Some(v) => Err(ConfigError(format!(
+                "{key} must be a non-negative integer, got {v:?}"
+            ))),
+        }
+    }
+    /// The goal split of the attribute tasks (`goal_fraction`, `goal_split_seed`,
+    /// `goal_holdout`); validated when the task applies it.
+    fn goal_split(&self) -> Result<GoalSplit, ConfigError> {
+        let d = GoalSplit::default();
+        Ok(GoalSplit {
+            fraction: self.float("goal_fraction", d.fraction)?,
+            seed: self.seed("goal_split_seed", d.seed)?,
+            holdout: self.flag("goal_holdout", d.holdout)?,
+        })
     }
     fn flag(&self, key: &str, default: bool) -> Result<bool, ConfigError> {
         match self.get(key) {
@@ -176,21 +208,31 @@ pub fn build(task: &str, params: &[(String, Value)]) -> Result<(AnyTask, EnvConf
     }
     let task = match task {
         "character_creation" => {
+            let split = p.goal_split()?;
             let c = CharacterConfig::default();
             let c = CharacterConfig {
                 n_attr: p.size("n_attr", c.n_attr)?,
                 n_per_attr: p.size("n_per_attr", c.n_per_attr)?,
                 n_toolbar: p.size("n_toolbar", c.n_toolbar)?,
             };
-            AnyTask::Character(CharacterCreation::new(c).map_err(ConfigError)?)
+            AnyTask::Character(
+                CharacterCreation::new(c)
+                    .and_then(|t| t.with_goal_split(split))
+                    .map_err(ConfigError)?,
+            )
         }
         "photo_menu" => {
+            let split = p.goal_split()?;
             let c = PhotoConfig::default();
             let c = PhotoConfig {
                 n_attr: p.size("n_attr", c.n_attr)?,
                 n_per_attr: p.size("n_per_attr", c.n_per_attr)?,
             };
-            AnyTask::Photo(PhotoMenu::new(c).map_err(ConfigError)?)
+            AnyTask::Photo(
+                PhotoMenu::new(c)
+                    .and_then(|t| t.with_goal_split(split))
+                    .map_err(ConfigError)?,
+            )
         }
         "number_entry" => AnyTask::Number(NumberEntry::new()),
         "block_building" => {

@@ -726,6 +726,13 @@ impl Env {
         &self.iface_buf
     }
 
+    /// Whether the current goal is in the training set of the task's goal split
+    /// (`goal_fraction`, `goal_split_seed`; `None` for tasks without one).
+    #[must_use]
+    pub fn goal_in_training_set(&self) -> Option<bool> {
+        self.task.goal_in_training_set()
+    }
+
     /// The scripted user's target slot for the UI it sees now.
     #[must_use]
     pub fn scripted_user_action(&self) -> usize {

@@ -14,6 +14,7 @@
 //! * Every action is checked before any environment moves: on error nothing changes.
 
 use crate::env::{ActionError, Agent, ConfigError, Env, EnvConfig, Phase};
+use crate::policies::InterfacePolicy;
 use crate::rng::{Rng, splitmix64};
 use crate::task::{AnyTask, Task};
 
@@ -373,6 +374,52 @@ impl VecEnv {
             }
         }
         self.turn = next;
+        Ok(())
+    }
+
+    /// The reference policies' actions for every environment, from its current state:
+    /// `interface` (`n × L`) = `policy`'s action ([`InterfacePolicy::Static`] →
+    /// [`Env::static_interface_action`], [`InterfacePolicy::Oracle`] →
+    /// [`Env::oracle_interface_action`], [`InterfacePolicy::Random`] → uniform per entry from
+    /// this `VecEnv`'s own sampler, as [`VecEnv::sample_actions`]), `user` (`n`) =
+    /// [`Env::scripted_user_action`], `motor` (`n × 3`, empty without the learned motor level)
+    /// = [`Env::scripted_motor_action`].
+    ///
+    /// Only the acting agent's ([`VecEnv::turn`]) array is meaningful: the scripted user reads
+    /// the UI as it is now (before the interface's action of this cycle), and the scripted
+    /// motor aims at the target of the current cycle. Calling this once per turn and passing
+    /// the result to [`VecEnv::step`] plays, in every environment, the episode
+    /// [`crate::policies::run_episode`] plays (for `Random` with other draws). Wrong buffer lengths → [`ConfigError`], nothing written.
+    pub fn reference_actions(
+        &mut self,
+        policy: InterfacePolicy,
+        interface: &mut [i64],
+        user: &mut [i64],
+        motor: &mut [f32],
+    ) -> Result<(), ConfigError> {
+        let n = self.envs.len();
+        let l = self.iface_len;
+        let m = if self.learned { 3 * n } else { 0 };
+        if interface.len() != n * l || user.len() != n || motor.len() != m {
+            return Err(ConfigError(format!(
+                "reference_actions needs buffers of num_envs × {l}, num_envs and {} values \
+                 (num_envs = {n}), got {}, {} and {}",
+                if self.learned { "num_envs × 3" } else { "0" },
+                interface.len(),
+                user.len(),
+                motor.len()
+            )));
+        }
+        for (i, env) in self.envs.iter_mut().enumerate() {
+            policy.act(env, &mut self.sampler, &mut self.buf);
+            for (o, &b) in interface[i * l..(i + 1) * l].iter_mut().zip(&self.buf) {
+                *o = i64::from(b);
+            }
+            user[i] = env.scripted_user_action() as i64;
+            if self.learned {
+                motor[3 * i..3 * i + 3].copy_from_slice(&env.scripted_motor_action());
+            }
+        }
         Ok(())
     }
 

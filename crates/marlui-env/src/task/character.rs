@@ -11,7 +11,7 @@
 //! * `x`, `g`: one-hot per attribute (`n_items` entries); `m`: `n_items × n_toolbar` one-hot,
 //!   row-major by item.
 
-use super::attrs::AttrState;
+use super::attrs::{AttrState, GoalSplit};
 use super::{Rect, Task, row_slot};
 use crate::rng::Rng;
 use crate::user::GoalErrorCounting;
@@ -91,6 +91,24 @@ impl CharacterCreation {
         };
         t.show_page();
         Ok(t)
+    }
+
+    /// Restricts the goals to `split`'s set; errors as [`GoalSplit::members`].
+    pub fn with_goal_split(mut self, split: GoalSplit) -> Result<Self, String> {
+        self.attrs.set_split(split)?;
+        Ok(self)
+    }
+
+    /// The goal split.
+    #[must_use]
+    pub fn goal_split(&self) -> GoalSplit {
+        self.attrs.split()
+    }
+
+    /// Mixed-radix index of the goal (see [`GoalSplit`]).
+    #[must_use]
+    pub fn goal_index(&self) -> u64 {
+        self.attrs.goal_index()
     }
 
     /// The sizes.
@@ -195,6 +213,9 @@ impl Task for CharacterCreation {
     }
     fn success(&self) -> bool {
         self.attrs.success()
+    }
+    fn goal_in_training_set(&self) -> Option<bool> {
+        Some(self.attrs.goal_in_training_set())
     }
     fn input_dim(&self) -> usize {
         self.n_items()

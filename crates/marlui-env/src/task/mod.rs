@@ -13,6 +13,7 @@ pub mod reach;
 use crate::rng::Rng;
 use crate::user::GoalErrorCounting;
 
+pub use attrs::GoalSplit;
 pub use blocks::{BlockBuilding, BlockConfig};
 pub use character::{CharacterConfig, CharacterCreation};
 pub use number::NumberEntry;
@@ -84,6 +85,11 @@ pub trait Task {
     /// Whether the episode ended without success (e.g. "enter" on a wrong number).
     fn failed(&self) -> bool {
         false
+    }
+    /// Whether the current goal is in the training set of the task's goal split
+    /// ([`attrs::GoalSplit`]; `None`: the task has no goal split).
+    fn goal_in_training_set(&self) -> Option<bool> {
+        None
     }
     /// Where an endpoint the motor model sampled ends up (e.g. limited by the arm's reach).
     fn clamp_endpoint(&self, p: [f64; 2]) -> [f64; 2] {
@@ -180,6 +186,9 @@ impl Task for AnyTask {
     }
     fn failed(&self) -> bool {
         dispatch!(self, t => t.failed())
+    }
+    fn goal_in_training_set(&self) -> Option<bool> {
+        dispatch!(self, t => t.goal_in_training_set())
     }
     fn clamp_endpoint(&self, p: [f64; 2]) -> [f64; 2] {
         dispatch!(self, t => t.clamp_endpoint(p))

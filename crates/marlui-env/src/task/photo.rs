@@ -11,7 +11,7 @@
 //! * `x`, `g`: one-hot per attribute; `m`: `n_items × n_per_attr` one-hot, which state shows
 //!   in which submenu row.
 
-use super::attrs::AttrState;
+use super::attrs::{AttrState, GoalSplit};
 use super::{Rect, Task};
 use crate::rng::Rng;
 use crate::user::GoalErrorCounting;
@@ -69,6 +69,24 @@ impl PhotoMenu {
             nvec: vec![(cfg.n_attr + 1) as u32],
             cell,
         })
+    }
+
+    /// Restricts the goals to `split`'s set; errors as [`GoalSplit::members`].
+    pub fn with_goal_split(mut self, split: GoalSplit) -> Result<Self, String> {
+        self.attrs.set_split(split)?;
+        Ok(self)
+    }
+
+    /// The goal split.
+    #[must_use]
+    pub fn goal_split(&self) -> GoalSplit {
+        self.attrs.split()
+    }
+
+    /// Mixed-radix index of the goal (see [`GoalSplit`]).
+    #[must_use]
+    pub fn goal_index(&self) -> u64 {
+        self.attrs.goal_index()
     }
 
     /// The open submenu.
@@ -147,6 +165,9 @@ impl Task for PhotoMenu {
     }
     fn success(&self) -> bool {
         self.attrs.success()
+    }
+    fn goal_in_training_set(&self) -> Option<bool> {
+        Some(self.attrs.goal_in_training_set())
     }
     fn input_dim(&self) -> usize {
         self.n_items()
