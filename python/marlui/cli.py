@@ -13,6 +13,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 from types import ModuleType
+from typing import Any
 
 #: subcommand → module (``add_arguments(parser)``, ``run(args) -> int``, a docstring whose
 #: first line is the help text)
@@ -29,6 +30,31 @@ _EXTRAS = {"train": 'pip install "./python[train]"'}
 
 class CliError(Exception):
     """A failure to report as ``marlui SUBCOMMAND: error: …`` with exit code 1."""
+
+
+def env_settings(pairs: Sequence[str]) -> dict[str, Any]:
+    """``--env KEY=VALUE`` options as environment settings: ``true``/``false`` become
+    booleans, numbers ints or floats, anything else stays a string (the environment checks
+    keys and values)."""
+    out: dict[str, Any] = {}
+    for kv in pairs:
+        k, sep, v = kv.partition("=")
+        if not sep or not k:
+            raise CliError(f"--env expects KEY=VALUE, got {kv!r}")
+        out[k] = _setting(v)
+    return out
+
+
+def _setting(s: str) -> Any:
+    low = s.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    for cast in (int, float):
+        try:
+            return cast(s)
+        except ValueError:
+            pass
+    return s
 
 
 def _load(name: str) -> ModuleType:

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from marlui.cli import CliError
+from marlui.cli import CliError, env_settings
 
 INTERFACES = ("trained", "static", "random", "oracle", "svm")
 USERS = ("trained", "scripted")
@@ -63,7 +63,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help=f"comma-separated subset of {','.join(INTERFACES)}",
     )
     p.add_argument(
-        "--users", default=",".join(USERS), help=f"subset of {','.join(USERS)}"
+        "--users",
+        default=None,
+        help=f"subset of {','.join(USERS)} (default: both, or scripted for a run "
+        "without a trained user)",
     )
     p.add_argument(
         "--iad", default=None, metavar="1,2,…", help="IADs (default 1..n_attr)"
@@ -107,12 +110,6 @@ def _choices(s: str, allowed: tuple[str, ...], what: str) -> list[str]:
             f"--{what}: expected a comma-separated subset of {','.join(allowed)}, got {s!r}"
         )
     return list(dict.fromkeys(out))
-
-
-def _env_value(s: str) -> Any:
-    from marlui.train import _env_value as parse
-
-    return parse(s)
 
 
 # --------------------------------------------------------------------------------------
@@ -210,7 +207,7 @@ def evaluate(
     run_dir: Path,
     episodes: int,
     interfaces: list[str],
-    users: list[str],
+    users: list[str] | None,
     iads: list[int] | None,
     seed: int,
     svm_samples: int,
@@ -227,6 +224,17 @@ def evaluate(
     base = {k: v for k, v in meta.get("env_config", {}).items() if k not in _DROPPED}
     base.update(env_over)
     pols = {a: load_policy(export_dir, a) for a in meta["agents"]}
+    if users is None:
+        users = ["trained", "scripted"] if "user" in pols else ["scripted"]
+    for role, chosen, agent in (
+        ("interfaces", interfaces, "interface"),
+        ("users", users, "user"),
+    ):
+        if "trained" in chosen and agent not in pols:
+            raise CliError(
+                f"{run_dir} has no trained {agent} (only {', '.join(sorted(pols))}); "
+                f"leave 'trained' out of --{role}"
+            )
     probe = _native.Env(task, dict(base))
     n_attr = int(probe.n_attributes)
     iads = iads or list(range(1, n_attr + 1))
@@ -390,7 +398,7 @@ def run(args: argparse.Namespace) -> int:
     if args.svm_samples < 30:
         raise CliError(f"--svm-samples must be at least 30, got {args.svm_samples}")
     interfaces = _choices(args.interfaces, INTERFACES, "interfaces")
-    users = _choices(args.users, USERS, "users")
+    users = _choices(args.users, USERS, "users") if args.users is not None else None
     iads = None
     if args.iad is not None:
         try:
@@ -401,12 +409,7 @@ def run(args: argparse.Namespace) -> int:
             ) from None
         if not iads:
             raise CliError("--iad: no values")
-    env_over: dict[str, Any] = {}
-    for kv in args.env:
-        k, sep, v = kv.partition("=")
-        if not sep or not k:
-            raise CliError(f"--env expects KEY=VALUE, got {kv!r}")
-        env_over[k] = _env_value(v)
+    env_over = env_settings(args.env)
     from marlui.policy import PolicyLoadError
 
     try:

@@ -102,6 +102,7 @@ def actions_by_iad(rows: Sequence[dict[str, Any]], png: Path, goals: str) -> Pat
             )
         a.set_title(f"{user} user", fontsize=10)
         a.set_xlabel("initial attribute differences (IAD)")
+        a.set_xticks(sorted({r["iad"] for r in sel}))
         a.grid(alpha=0.3)
     ax[0][0].set_ylabel("user actions per episode")
     ax[0][-1].legend(fontsize=8)
@@ -156,6 +157,8 @@ def generalisation(rows: Sequence[dict[str, Any]], png: Path, fraction: float) -
             f"{user} user; trained on {100 * fraction:.0f} % of the goals", fontsize=10
         )
         ax[1][j].set_xlabel("initial attribute differences (IAD)")
+        ax[1][j].set_xticks(sorted({r["iad"] for r in rows}))
+        ax[1][j].set_ylim(0, 1.02)
         for a in ax[:, j]:
             a.grid(alpha=0.3)
     ax[0][0].set_ylabel("user actions per episode")

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from marlui.cli import CliError
+from marlui.cli import CliError, env_settings
 
 TASKS = (
     "character_creation",
@@ -214,18 +214,6 @@ def _sizes(s: str) -> list[int]:
     return v
 
 
-def _env_value(s: str) -> Any:
-    low = s.lower()
-    if low in ("true", "false"):
-        return low == "true"
-    for cast in (int, float):
-        try:
-            return cast(s)
-        except ValueError:
-            pass
-    return s
-
-
 def _settings(args: argparse.Namespace) -> dict[str, Any]:
     """The run's settings: ``config.json`` when resuming, else defaults + options."""
     out: Path = args.out
@@ -274,11 +262,7 @@ def _settings(args: argparse.Namespace) -> dict[str, Any]:
     if args.share_value_layers:
         cfg["vf_share_layers"] = True
     env_cfg = dict(cfg["env_config"])
-    for kv in args.env:
-        k, sep, v = kv.partition("=")
-        if not sep or not k:
-            raise CliError(f"--env expects KEY=VALUE, got {kv!r}")
-        env_cfg[k] = _env_value(v)
+    env_cfg.update(env_settings(args.env))
     cfg["env_config"] = env_cfg
     for k in (
         "num_envs",

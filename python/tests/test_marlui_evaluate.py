@@ -248,3 +248,18 @@ def test_cli_missing_run_and_bad_svm_log(
     argv = ["evaluate", str(run), "--interfaces", "svm", "--svm-log", str(log)]
     assert cli.main([*argv, "--no-plots"]) == 1
     assert "log.jsonl:1: not JSON" in capsys.readouterr().err
+
+
+def test_a_run_without_a_trained_user_is_evaluated_with_the_scripted_one(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run = fake_run(tmp_path / "run")
+    meta_file = run / "export" / "meta.json"
+    meta = json.loads(meta_file.read_text())
+    del meta["agents"]["user"]  # e.g. an interface trained alone (`marlui sb3`)
+    meta_file.write_text(json.dumps(meta))
+    res = evaluate(run, 8, ["trained"], None, [1], 0, 300, [], {}, log=lambda s: None)
+    assert [r["user"] for r in res["rows"]] == ["scripted"]
+    argv = ["evaluate", str(run), "--users", "trained", "--no-plots"]
+    assert cli.main(argv) == 1
+    assert "has no trained user" in capsys.readouterr().err
