@@ -1205,11 +1205,7 @@ pub fn run_cli(
     out: &mut dyn Write,
 ) -> Result<Option<DigitizerSummary>, String> {
     let werr = |e: io::Error| format!("cannot write the output: {e}");
-    if let Some(d) = args.duration.filter(|d| !(d.is_finite() && *d > 0.0)) {
-        return Err(format!(
-            "--duration {d}: must be a positive number of seconds"
-        ));
-    }
+    crate::flags::positive_seconds("--duration", args.duration)?;
     let Some(device) = &args.device else {
         list_cli(Path::new("/dev/input"), args.json, out).map_err(werr)?;
         return Ok(None);

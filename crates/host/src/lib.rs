@@ -16,6 +16,7 @@ pub mod connect;
 pub mod devices;
 pub mod digitizer;
 pub mod echo;
+pub mod flags;
 pub mod ipc;
 pub mod magpen;
 pub mod omni;

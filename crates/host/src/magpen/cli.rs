@@ -46,18 +46,9 @@ pub struct MagPenArgs {
     /// The simulated user (`--device sim`): steady | variable | pausing | deviating.
     #[arg(long, default_value = "steady")]
     pub user: UserProfile,
-    /// First simulated participant (`--device sim`); each stroke takes the next.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Stop after this many seconds (default: run until Ctrl-C).
-    #[arg(long)]
-    pub duration: Option<f64>,
-    /// Seconds between status lines on stderr (0: none).
-    #[arg(long, default_value_t = 1.0)]
-    pub status_every: f64,
-    /// Record every stage to this MCAP file (opens in Foxglove).
-    #[arg(long)]
-    pub record: Option<PathBuf>,
+    /// `--seed`, `--duration`, `--status-every`, `--record`.
+    #[command(flatten)]
+    pub run: crate::flags::RunArgs,
     /// Root of the IPC topics (`ROOT/magpen/pen`, …; references in on `ROOT/magpen/reference`).
     #[arg(long, default_value = protocol::ipc::DEFAULT_ROOT)]
     pub ipc_root: String,
@@ -93,19 +84,9 @@ pub fn load_path(
 impl MagPenArgs {
     /// The loop's options, or what is wrong with the flags.
     pub fn options(&self) -> Result<MagPenOptions, String> {
-        if let Some(d) = self.duration.filter(|d| !(d.is_finite() && *d > 0.0)) {
-            return Err(format!(
-                "--duration {d}: must be a positive number of seconds"
-            ));
-        }
+        self.run.check()?;
         if !(self.svg_scale.is_finite() && self.svg_scale > 0.0) {
             return Err(format!("--svg-scale {}: must be positive", self.svg_scale));
-        }
-        if !(self.status_every.is_finite() && self.status_every >= 0.0) {
-            return Err(format!(
-                "--status-every {}: must be a number of seconds, 0 for none",
-                self.status_every
-            ));
         }
         match (self.device.as_str(), &self.tablet) {
             ("sim", Some(_)) => {
@@ -122,10 +103,10 @@ impl MagPenArgs {
             path: load_path(self.path.as_deref(), self.svg_scale, self.shape)?,
             controller: self.controller,
             user: self.user,
-            seed: self.seed,
-            duration: self.duration,
-            status_every: (self.status_every > 0.0).then_some(self.status_every),
-            record: self.record.clone(),
+            seed: self.run.seed,
+            duration: self.run.duration,
+            status_every: self.run.status_interval(),
+            record: self.run.record.clone(),
             ipc_root: (!self.no_ipc).then(|| self.ipc_root.clone()),
         })
     }

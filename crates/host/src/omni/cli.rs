@@ -71,18 +71,9 @@ pub struct OmniArgs {
     /// Publish nothing over IPC (and take no intents).
     #[arg(long)]
     pub no_ipc: bool,
-    /// The simulated user's seed (`--device sim`).
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Stop after this many seconds (default: run until Ctrl-C).
-    #[arg(long)]
-    pub duration: Option<f64>,
-    /// Seconds between status lines on stderr (0: none).
-    #[arg(long, default_value_t = 1.0)]
-    pub status_every: f64,
-    /// Record every stage to this MCAP file (opens in Foxglove).
-    #[arg(long)]
-    pub record: Option<PathBuf>,
+    /// `--seed`, `--duration`, `--status-every`, `--record`.
+    #[command(flatten)]
+    pub run: crate::flags::RunArgs,
     /// Write one row per frame (pose, force, currents, latency) to this CSV file.
     #[arg(long)]
     pub poses: Option<PathBuf>,
@@ -126,11 +117,7 @@ impl OmniArgs {
     }
 
     fn options(&self) -> Result<OmniOptions, String> {
-        if let Some(d) = self.duration.filter(|d| !(d.is_finite() && *d > 0.0)) {
-            return Err(format!(
-                "--duration {d}: must be a positive number of seconds"
-            ));
-        }
+        self.run.check()?;
         if !(self.max_force.is_finite() && self.max_force >= 0.0) {
             return Err(format!("--max-force {}: must be ≥ 0 N", self.max_force));
         }
@@ -143,12 +130,6 @@ impl OmniArgs {
                 self.current_limit
             ));
         }
-        if !(self.status_every.is_finite() && self.status_every >= 0.0) {
-            return Err(format!(
-                "--status-every {}: must be ≥ 0 s",
-                self.status_every
-            ));
-        }
         if !(self.slew.is_finite() && self.slew > 0.0) {
             return Err(format!("--slew {}: must be > 0 A per frame", self.slew));
         }
@@ -157,8 +138,8 @@ impl OmniArgs {
             app: self.app()?,
             max_force: self.max_force,
             current_limit: self.current_limit,
-            duration: self.duration,
-            status_every: (self.status_every > 0.0).then_some(self.status_every),
+            duration: self.run.duration,
+            status_every: self.run.status_interval(),
         })
     }
 }
@@ -280,7 +261,7 @@ pub fn run_cli(args: &OmniArgs, stop: &AtomicBool) -> Outcome {
         },
         None => None,
     };
-    let mut recorder = match &args.record {
+    let mut recorder = match &args.run.record {
         Some(p) => match OmniRecorder::create(p) {
             Ok(r) => Some(r),
             Err(e) => return fail(format!("--record {}: {e}", p.display())),
@@ -305,7 +286,7 @@ pub fn run_cli(args: &OmniArgs, stop: &AtomicBool) -> Outcome {
         };
         let status: Box<dyn FnMut(&str)> = Box::new(|line: &str| eprintln!("{line}"));
         let (result, sinks_after) = if args.device == "sim" {
-            let board = match virtual_omni(args.seed) {
+            let board = match virtual_omni(args.run.seed) {
                 Ok(b) => b,
                 Err(e) => return fail(e),
             };

@@ -253,11 +253,8 @@ pub fn run_cli(
     stop: &AtomicBool,
     ready: &mut dyn FnMut(&str),
 ) -> Result<ServeReport, ServeError> {
-    let positive = |name: &str, v: Option<f64>| match v {
-        Some(v) if !(v.is_finite() && v > 0.0) => Err(ServeError::Options(format!(
-            "{name} {v}: must be a positive number of seconds"
-        ))),
-        _ => Ok(()),
+    let positive = |flag: &str, v: Option<f64>| {
+        crate::flags::positive_seconds(flag, v).map_err(ServeError::Options)
     };
     positive("--duration", args.duration)?;
     positive("--garbage-for", args.garbage_for)?;
