@@ -22,6 +22,7 @@ SUBCOMMANDS: dict[str, str] = {
     "suggest": "marlui.suggest",
     "evaluate": "marlui.evaluate",
     "serve": "marlui.web",
+    "sb3": "marlui.sb3",
 }
 
 #: what to install when a subcommand's module (or a dependency of it) is missing
@@ -43,6 +44,19 @@ def env_settings(pairs: Sequence[str]) -> dict[str, Any]:
             raise CliError(f"--env expects KEY=VALUE, got {kv!r}")
         out[k] = _setting(v)
     return out
+
+
+def layer_sizes(s: str) -> list[int]:
+    """An argparse type: hidden layer sizes like ``256,256``."""
+    try:
+        v = [int(x) for x in s.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected sizes like 256,256, got {s!r}"
+        ) from None
+    if not v or any(x < 1 for x in v):
+        raise argparse.ArgumentTypeError(f"layer sizes must be positive, got {s!r}")
+    return v
 
 
 def _setting(s: str) -> Any:

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from marlui.cli import CliError, env_settings
+from marlui.cli import CliError, env_settings, layer_sizes
 
 TASKS = (
     "character_creation",
@@ -157,8 +157,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--grad-clip", type=float, default=None, help="global-norm clip (0: none)"
     )
     p.add_argument("--minibatch-size", type=int, default=None)
-    p.add_argument("--user-hidden", type=_sizes, default=None, metavar="512,512,512")
-    p.add_argument("--interface-hidden", type=_sizes, default=None, metavar="256,256")
+    p.add_argument(
+        "--user-hidden", type=layer_sizes, default=None, metavar="512,512,512"
+    )
+    p.add_argument(
+        "--interface-hidden", type=layer_sizes, default=None, metavar="256,256"
+    )
     p.add_argument(
         "--share-value-layers",
         action="store_true",
@@ -200,18 +204,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=1000,
         help="episodes per IAD for the final comparison with the static UI (0: none)",
     )
-
-
-def _sizes(s: str) -> list[int]:
-    try:
-        v = [int(x) for x in s.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected sizes like 256,256, got {s!r}"
-        ) from None
-    if not v or any(x < 1 for x in v):
-        raise argparse.ArgumentTypeError(f"layer sizes must be positive, got {s!r}")
-    return v
 
 
 def _settings(args: argparse.Namespace) -> dict[str, Any]:
@@ -826,123 +818,33 @@ class EnvRunnerEngine:
 # Export
 
 
-def _actor_layers(module: Any) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The actor path's Linear layers (encoder, then the policy head) as ``(W, b)`` with
-    ``W`` of shape ``(in, out)``."""
-    import torch
+def _actor(module: Any, cfg: dict[str, Any], agent: str, spaces: Any) -> Any:
+    """An RLlib module's actor path (encoder, then the policy head) for the export."""
+    from ray.rllib.core.columns import Columns
+
+    from marlui.export import ActorExport, action_meta, linear_layers
 
     enc = module.encoder
     actor = getattr(enc, "actor_encoder", None) or enc.encoder
-    layers = [m for m in actor.modules() if isinstance(m, torch.nn.Linear)]
-    layers += [m for m in module.pi.modules() if isinstance(m, torch.nn.Linear)]
-    return [
-        (m.weight.detach().cpu().numpy().T.copy(), m.bias.detach().cpu().numpy().copy())
-        for m in layers
-    ]
-
-
-def _action_meta(space: Any) -> dict[str, Any]:
-    from gymnasium import spaces
-
-    if isinstance(space, spaces.Discrete):
-        return {"kind": "discrete", "n": int(space.n)}
-    if isinstance(space, spaces.MultiDiscrete):
-        return {"kind": "multi_discrete", "nvec": [int(n) for n in space.nvec]}
-    return {"kind": "box", "low": space.low.tolist(), "high": space.high.tolist()}
+    return ActorExport(
+        layers=linear_layers([actor, module.pi]),
+        obs_dim=int(spaces[agent][0].shape[0]),
+        action=action_meta(spaces[agent][1]),
+        hidden=hidden_of(cfg, agent),
+        activation=cfg["activation"],
+        logits=lambda obs: module.forward_inference({Columns.OBS: obs})[
+            Columns.ACTION_DIST_INPUTS
+        ],
+        module=module,
+    )
 
 
 def export(engine: Any, cfg: dict[str, Any], spaces: dict[str, Any], out: Path) -> Path:
-    """Writes ``out/export``: ``<agent>.npz`` per agent, ``interface.onnx``, ``meta.json``;
-    checks that numpy inference gives the torch module's logits."""
-    import torch
-    from ray.rllib.core.columns import Columns
+    """Writes ``out/export`` (``marlui.export``): every agent's policy network."""
+    from marlui.export import write_export
 
-    from marlui.policy import META_FORMAT, MlpPolicy
-
-    d = out / "export"
-    tmp = out / "export.tmp"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    agents_meta: dict[str, Any] = {}
-    rng = np.random.default_rng(0)
-    for a, mod in engine.modules().items():
-        layers = _actor_layers(mod)
-        np.savez(
-            tmp / f"{a}.npz",
-            **{
-                k: v
-                for i, (w, b) in enumerate(layers)
-                for k, v in ((f"w{i}", w), (f"b{i}", b))
-            },
-        )
-        obs_dim = int(spaces[a][0].shape[0])
-        m = {
-            "obs_dim": obs_dim,
-            "action": _action_meta(spaces[a][1]),
-            "hidden": hidden_of(cfg, a),
-            "activation": cfg["activation"],
-            "weights": f"{a}.npz",
-        }
-        pol = MlpPolicy(layers, cfg["activation"], m["action"], agent=a)
-        x = rng.random((64, obs_dim), dtype=np.float32)
-        with torch.no_grad():
-            ref = mod.forward_inference({Columns.OBS: torch.from_numpy(x)})
-            ref = ref[Columns.ACTION_DIST_INPUTS].numpy()
-        err = float(np.abs(pol.logits(x) - ref).max())
-        if err > 1e-3:
-            raise RuntimeError(
-                f"export of {a}: numpy logits differ from torch by {err}"
-            )
-        if a == "interface":
-            _onnx(mod, obs_dim, tmp / "interface.onnx")
-            m["onnx"] = "interface.onnx"
-        agents_meta[a] = m
-    meta = {
-        "format": META_FORMAT,
-        "task": cfg["task"],
-        "env_config": cfg["env_config"],
-        "agents": agents_meta,
-        "obs_dim": agents_meta["interface"]["obs_dim"],
-        "action_nvec": agents_meta["interface"]["action"].get("nvec"),
-        "network": {
-            a: {"hidden": m["hidden"], "activation": m["activation"]}
-            for a, m in agents_meta.items()
-        },
-        "onnx": {"input": "obs", "output": "logits"},
-    }
-    (tmp / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
-    shutil.rmtree(d, ignore_errors=True)
-    tmp.rename(d)
-    return d
-
-
-def _onnx(module: Any, obs_dim: int, path: Path) -> None:
-    import warnings
-
-    import torch
-    from ray.rllib.core.columns import Columns
-
-    class Logits(torch.nn.Module):
-        def __init__(self, m: Any) -> None:
-            super().__init__()
-            self.m = m
-
-        def forward(self, obs: torch.Tensor) -> torch.Tensor:
-            return self.m.forward_inference({Columns.OBS: obs})[
-                Columns.ACTION_DIST_INPUTS
-            ]
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        torch.onnx.export(
-            Logits(module).eval(),
-            (torch.zeros(1, obs_dim),),
-            str(path),
-            input_names=["obs"],
-            output_names=["logits"],
-            dynamic_axes={"obs": {0: "N"}, "logits": {0: "N"}},
-            dynamo=False,
-        )
+    actors = {a: _actor(m, cfg, a, spaces) for a, m in engine.modules().items()}
+    return write_export(out, cfg["task"], cfg["env_config"], actors)
 
 
 # --------------------------------------------------------------------------------------
