@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import marlui
@@ -304,3 +305,86 @@ def test_env_runners_engine_one_iteration(tmp_path: Path) -> None:
     assert row["env_steps"] >= 200 and np.isfinite(row["user/loss"])
     assert (out / "checkpoints/iter_000001/state.json").is_file()
     assert load_interface_policy(out).act(np.zeros(142, np.float32)).shape == (3,)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="module")
+def ray_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Path]]:
+    """A separate Ray cluster (`ray start --head`, its own process group), as a user's
+    cluster would be: `--address` must reach it without code changes. Yields its address
+    and its log directory."""
+    _need("ray.rllib")
+    import shutil
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    ray_bin = shutil.which("ray", path=str(Path(sys.executable).parent))
+    assert ray_bin is not None
+    port = _free_port()
+    tmp = tmp_path_factory.mktemp("ray")
+    log = (tmp / "head.log").open("w")
+    head = subprocess.Popen(
+        [ray_bin, "start", "--head", "--block", f"--port={port}", "--num-cpus=2",
+         "--include-dashboard=false", "--disable-usage-stats",
+         f"--temp-dir={tmp / 'r'}"],
+        stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+    )  # fmt: skip
+    address = f"127.0.0.1:{port}"
+    try:
+        import ray
+
+        deadline = time.monotonic() + 90
+        while True:  # the head is up once a driver can connect
+            try:
+                ray.init(address=address, log_to_driver=False)
+                ray.shutdown()
+                break
+            except (ConnectionError, RuntimeError):
+                if head.poll() is not None or time.monotonic() > deadline:
+                    raise AssertionError(
+                        f"ray head did not start: {(tmp / 'head.log').read_text()}"
+                    ) from None
+                time.sleep(1)
+        yield address, tmp / "r" / "session_latest" / "logs"
+    finally:
+        os.killpg(head.pid, signal.SIGTERM)
+        try:
+            head.wait(30)
+        except subprocess.TimeoutExpired:
+            os.killpg(head.pid, signal.SIGKILL)
+        log.close()
+
+
+@pytest.mark.parametrize("engine", ["vector", "env-runners"])
+def test_train_on_an_existing_ray_cluster(
+    ray_cluster: tuple[str, Path], tmp_path: Path, engine: str
+) -> None:
+    address, logs = ray_cluster
+    out = tmp_path / engine
+    extra = (
+        ["--train-batch-size", "200", "--num-envs", "2", "--num-env-runners", "1"]
+        if engine == "env-runners"
+        else ["--num-envs", "32"]
+    )
+    rc = cli.main(["train", "--out", str(out), "--engine", engine, "--address",
+                   address, "--iterations", "1", "--minibatch-size", "64",
+                   "--num-epochs", "1", "--user-hidden", "16", "--interface-hidden",
+                   "16", "--no-progress", "--eval-episodes", "0", *extra])  # fmt: skip
+    assert rc == 0
+    (row,) = _rows(out)
+    assert row["env_steps"] > 0 and np.isfinite(row["user/loss"])
+    assert load_interface_policy(out).act(np.zeros(142, np.float32)).shape == (3,)
+    # the cluster's own workers did the work: the training loop (vector) or the env
+    # runners (env-runners) ran in processes that the cluster started and logged
+    mark = "iter 1:" if engine == "vector" else "EnvRunner"
+    worker_logs = "".join(p.read_text(errors="replace") for p in logs.glob("worker*"))
+    assert mark in worker_logs
