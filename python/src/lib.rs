@@ -679,6 +679,26 @@ fn phase_agent(p: Phase) -> Option<Agent> {
     }
 }
 
+/// `{"interface": (n, l) int64, "user": (n,) int64[, "user_motor": (n, 3) float32]}` from
+/// flat buffers (`user_motor` only when `motor` is not empty).
+fn actions_dict(
+    py: Python<'_>,
+    (n, l): (usize, usize),
+    interface: Vec<i64>,
+    user: Vec<i64>,
+    motor: Vec<f32>,
+) -> PyResult<Bound<'_, PyDict>> {
+    let d = PyDict::new(py);
+    let ia = numpy::ndarray::Array2::from_shape_vec((n, l), interface).map_err(value_err)?;
+    d.set_item("interface", ia.into_pyarray(py))?;
+    d.set_item("user", user.into_pyarray(py))?;
+    if !motor.is_empty() {
+        let ma = numpy::ndarray::Array2::from_shape_vec((n, 3), motor).map_err(value_err)?;
+        d.set_item("user_motor", ma.into_pyarray(py))?;
+    }
+    Ok(d)
+}
+
 /// Many environments stepped in one call.
 #[pyclass(module = "marlui._native", name = "VecEnv")]
 pub struct PyVecEnv {
@@ -954,23 +974,7 @@ impl PyVecEnv {
         let venv = &mut self.venv;
         py.detach(|| venv.reference_actions(policy, &mut ia, &mut ua, &mut ma))
             .map_err(config_err)?;
-        let d = PyDict::new(py);
-        d.set_item(
-            "interface",
-            numpy::ndarray::Array2::from_shape_vec((n, l), ia)
-                .map_err(value_err)?
-                .into_pyarray(py),
-        )?;
-        d.set_item("user", ua.into_pyarray(py))?;
-        if learned {
-            d.set_item(
-                "user_motor",
-                numpy::ndarray::Array2::from_shape_vec((n, 3), ma)
-                    .map_err(value_err)?
-                    .into_pyarray(py),
-            )?;
-        }
-        Ok(d)
+        actions_dict(py, (n, l), ia, ua, ma)
     }
 
     /// Valid uniformly random actions for every agent and environment (from the vector env's
@@ -983,23 +987,7 @@ impl PyVecEnv {
         let mut ua = vec![0i64; n];
         let mut ma = vec![0f32; if learned { 3 * n } else { 0 }];
         self.venv.sample_actions(&mut ia, &mut ua, &mut ma);
-        let d = PyDict::new(py);
-        d.set_item(
-            "interface",
-            numpy::ndarray::Array2::from_shape_vec((n, l), ia)
-                .map_err(value_err)?
-                .into_pyarray(py),
-        )?;
-        d.set_item("user", ua.into_pyarray(py))?;
-        if learned {
-            d.set_item(
-                "user_motor",
-                numpy::ndarray::Array2::from_shape_vec((n, 3), ma)
-                    .map_err(value_err)?
-                    .into_pyarray(py),
-            )?;
-        }
-        Ok(d)
+        actions_dict(py, (n, l), ia, ua, ma)
     }
 }
 
