@@ -638,3 +638,32 @@ def test_browser_session_completes_tasks(tmp_path: Path) -> None:
         ]
         assert len(clicks) == r["clicks"] and clicks[-1]["success"]
         assert [c["step"] for c in clicks] == list(range(1, r["clicks"] + 1))
+
+
+def test_a_static_interface_log_trains_the_svm_baseline(tmp_path: Path) -> None:
+    """People's clicks on the static interface (here a goal-knowing player over HTTP) are
+    the SVM baseline's data, as in the thesis: `marlui evaluate --svm-log`."""
+    if os.environ.get("CI") != "true":
+        pytest.importorskip("sklearn")
+    from marlui import svm
+
+    log = tmp_path / "people.jsonl"
+    srv = make_server(interface="static", port=0, log=log, seed=11)
+    srv.start_thread()
+    clicks = 0
+    try:
+        for _ in range(25):
+            state = ok(srv, "/api/session", {"task": "character_creation"})
+            clicks += play(srv, state)["clicks"]
+    finally:
+        srv.stop()
+    data = svm.read_interaction_log(log, obs_dim=142, n_items=15)
+    records = [r for r in read_log(log) if r["type"] == "click"]
+    assert len(records) == clicks
+    # every click is a sample (the ones on "Next" labelled with the item that followed)
+    assert len(data) == clicks and data.y.max() < 15
+    items = [r["element"] for r in records if r["element"] < 15]
+    assert sorted(set(data.y.tolist())) == sorted(set(items))
+    model = svm.from_sources({}, [log], None, samples=0, seed=0)
+    assert model.info["samples"] == clicks
+    assert model.info["test_top3_accuracy"] > 0.4
