@@ -1013,12 +1013,17 @@ def _run_remote(args: argparse.Namespace, cfg: dict[str, Any]) -> int:
     import ray
 
     ray.init(address=args.address, log_to_driver=True)
-    fn = ray.remote(num_cpus=1)(_train_remote)
-    a = vars(args).copy()
-    a["out"] = str(args.out)
-    a["address"] = None
-    a["no_progress"] = True
-    return int(ray.get(fn.remote(a, cfg)))
+    try:
+        fn = ray.remote(num_cpus=1)(_train_remote)
+        a = vars(args).copy()
+        a["out"] = str(args.out)
+        a["address"] = None
+        a["no_progress"] = True
+        return int(ray.get(fn.remote(a, cfg)))
+    finally:
+        # Leave the cluster: a driver still attached when the cluster goes away aborts
+        # (Ray's GCS client gives up after 60 s and terminates the process).
+        ray.shutdown()
 
 
 def _train_remote(a: dict[str, Any], cfg: dict[str, Any]) -> int:

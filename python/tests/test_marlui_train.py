@@ -356,6 +356,9 @@ def ray_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str,
                 time.sleep(1)
         yield address, tmp / "r" / "session_latest" / "logs"
     finally:
+        import ray
+
+        ray.shutdown()  # no driver of this process may outlive the cluster
         os.killpg(head.pid, signal.SIGTERM)
         try:
             head.wait(30)
