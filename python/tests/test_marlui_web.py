@@ -581,6 +581,10 @@ def test_browser_session_completes_tasks(tmp_path: Path) -> None:
                 errors: list[str] = []
                 page.on("pageerror", lambda e: errors.append(str(e)))
                 page.goto(srv.url + "?task=character_creation")
+                # the page fills its menus from /api/config and the session asynchronously
+                page.wait_for_function(
+                    "() => document.getElementById('interface-select').value !== ''"
+                )
                 assert page.input_value("#interface-select") == "oracle"
                 for _ in range(2):
                     shown.append(("character_creation", "oracle", _play_in_page(page)))
