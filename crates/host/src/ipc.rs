@@ -366,7 +366,7 @@ fn check_root(root: &str) -> Result<(), IpcError> {
 }
 
 /// What a [`Publisher`] did since it was created.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct PublisherCounters {
     /// Samples handed to iceoryx2 successfully.
     pub published: u64,
@@ -476,7 +476,7 @@ impl<T: IpcPayload + ZeroCopySend + fmt::Debug> Publisher<T> {
 }
 
 /// What a [`Subscriber`] saw since it was created.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct SubscriberCounters {
     /// Samples received.
     pub received: u64,
@@ -593,7 +593,7 @@ impl<T: IpcPayload + ZeroCopySend + fmt::Debug> Subscriber<T> {
 }
 
 /// The counters of every Omni topic.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct OmniCounters {
     /// `omni/frame`.
     pub frame: PublisherCounters,
@@ -720,7 +720,7 @@ pub struct Reference {
 }
 
 /// The counters of every MagPen topic.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct MagPenCounters {
     /// `magpen/pen`.
     pub pen: PublisherCounters,

@@ -57,6 +57,15 @@ fn the_plan_is_published_and_a_reference_from_another_process_takes_over() {
         Some(1),
         "{summary}"
     );
+    // The per-topic counters: the reference was received and valid, every plan published.
+    let c = &summary["ipc_counters"];
+    assert_eq!(c["reference"]["received"].as_u64(), Some(1), "{summary}");
+    assert_eq!(c["reference"]["rejected"].as_u64(), Some(0), "{summary}");
+    assert_eq!(
+        c["plan"]["published"].as_u64(),
+        summary["plans"].as_u64(),
+        "{summary}"
+    );
     // Plans of the horizon (10 stages + the start) with finite magnets inside the stage.
     let p = seen.last().unwrap();
     assert_eq!(p.len, 11);

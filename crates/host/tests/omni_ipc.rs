@@ -59,6 +59,10 @@ fn a_second_process_receives_every_published_pose() {
     // from the first frame to the last.
     let frames = summary["frames"].as_u64().unwrap();
     assert_eq!(poses.len() as u64, frames, "{summary}");
+    // The summary's per-topic counters say the same.
+    let pose = &summary["ipc"]["counters"]["pose"];
+    assert_eq!(pose["published"].as_u64(), Some(frames), "{summary}");
+    assert_eq!(pose["dropped"].as_u64(), Some(0), "{summary}");
     assert_eq!(poses[0].seq, 0);
     assert_eq!(poses[0].frame_seq, 1);
     for w in poses.windows(2) {

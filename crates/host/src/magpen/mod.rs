@@ -184,6 +184,8 @@ pub struct LoopStats {
     pub references: u64,
     /// Samples the IPC topics could not deliver.
     pub ipc_dropped: u64,
+    /// Every topic's counters at the end of the run (with IPC on).
+    pub ipc_counters: Option<crate::ipc::MagPenCounters>,
 }
 
 /// Percentile of a copy (the stats keep their order).
@@ -227,6 +229,7 @@ impl LoopStats {
             "record_error": self.record_error,
             "references_received": self.references,
             "ipc_dropped": self.ipc_dropped,
+            "ipc_counters": serde_json::to_value(self.ipc_counters).unwrap_or_default(),
         })
     }
 }
@@ -633,6 +636,7 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
     stats.dropped_us = link.transport_mut().dropped_us();
     if let Some((_, topics, pubs)) = &topics {
         stats.ipc_dropped = topics.ipc_dropped();
+        stats.ipc_counters = Some(topics.counters());
         if let Some(e) = &pubs.error {
             stats.record_error.get_or_insert(format!("IPC: {e}"));
         }

@@ -357,7 +357,7 @@ pub fn run_cli(args: &OmniArgs, stop: &AtomicBool) -> Outcome {
         serde_json::json!({
             "root": args.ipc_root,
             "dropped": t.ipc_dropped(),
-            "counters": format!("{:?}", t.counters()),
+            "counters": serde_json::to_value(t.counters()).unwrap_or_default(),
         })
     });
     match result {
