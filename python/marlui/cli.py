@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import sys
 from collections.abc import Sequence
 from types import ModuleType
@@ -57,6 +58,17 @@ def layer_sizes(s: str) -> list[int]:
     if not v or any(x < 1 for x in v):
         raise argparse.ArgumentTypeError(f"layer sizes must be positive, got {s!r}")
     return v
+
+
+def strict_json(x: Any) -> Any:
+    """``x`` with NaN and infinities as ``None``, recursively: JSON that every parser reads."""
+    if isinstance(x, dict):
+        return {k: strict_json(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [strict_json(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
 
 
 def _setting(s: str) -> Any:

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from marlui.cli import CliError, env_settings
+from marlui.cli import CliError, env_settings, strict_json
 
 INTERFACES = ("trained", "static", "random", "oracle", "svm")
 USERS = ("trained", "scripted")
@@ -381,16 +381,6 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(out)
 
 
-def _finite(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_finite(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 def run(args: argparse.Namespace) -> int:
     """``marlui evaluate``."""
     if args.episodes < 1:
@@ -428,7 +418,9 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(str(e)) from None
     out: Path = args.out or args.run_dir / "evaluation"
     out.mkdir(parents=True, exist_ok=True)
-    (out / "evaluation.json").write_text(json.dumps(_finite(result), indent=1) + "\n")
+    (out / "evaluation.json").write_text(
+        json.dumps(strict_json(result), indent=1) + "\n"
+    )
     md = markdown(result)
     (out / "evaluation.md").write_text(md)
     print(md)

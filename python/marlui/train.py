@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from marlui.cli import CliError, env_settings, layer_sizes
+from marlui.cli import CliError, env_settings, layer_sizes, strict_json
 
 TASKS = (
     "character_creation",
@@ -968,7 +968,7 @@ class _Log:
             )
 
     def write(self, it: int, row: dict[str, Any]) -> None:
-        self.jsonl.write(json.dumps(_finite(row)) + "\n")
+        self.jsonl.write(json.dumps(strict_json(row)) + "\n")
         self.jsonl.flush()
         if self.tb is not None:
             for k, v in row.items():
@@ -1150,19 +1150,10 @@ def _train(args: argparse.Namespace, cfg: dict[str, Any]) -> int:
     if args.eval_episodes > 0:
         summary["by_iad"] = compare_static(d, args.eval_episodes)
         (out / "eval.json").write_text(
-            json.dumps(_finite(summary["by_iad"]), indent=2) + "\n"
+            json.dumps(strict_json(summary["by_iad"]), indent=2) + "\n"
         )
-    print(json.dumps(_finite(summary)))
+    print(json.dumps(strict_json(summary)))
     return 0
-
-
-def _finite(x: Any) -> Any:
-    """``x`` with NaN and infinities as ``None`` (strict JSON)."""
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def _iterations(total: int | None, start: int) -> Iterator[int]:

@@ -965,12 +965,8 @@ impl PyVecEnv {
         interface: &str,
     ) -> PyResult<Bound<'py, PyDict>> {
         let policy = InterfacePolicy::from_name(interface).map_err(PyValueError::new_err)?;
-        let n = self.venv.len();
-        let l = self.venv.interface_len();
-        let learned = self.venv.learned_motor();
-        let mut ia = vec![0i64; n * l];
-        let mut ua = vec![0i64; n];
-        let mut ma = vec![0f32; if learned { 3 * n } else { 0 }];
+        let (n, l) = (self.venv.len(), self.venv.interface_len());
+        let (mut ia, mut ua, mut ma) = action_buffers(&self.venv);
         let venv = &mut self.venv;
         py.detach(|| venv.reference_actions(policy, &mut ia, &mut ua, &mut ma))
             .map_err(config_err)?;
@@ -980,15 +976,23 @@ impl PyVecEnv {
     /// Valid uniformly random actions for every agent and environment (from the vector env's
     /// own seeded generator).
     fn sample_actions<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let n = self.venv.len();
-        let l = self.venv.interface_len();
-        let learned = self.venv.learned_motor();
-        let mut ia = vec![0i64; n * l];
-        let mut ua = vec![0i64; n];
-        let mut ma = vec![0f32; if learned { 3 * n } else { 0 }];
+        let (n, l) = (self.venv.len(), self.venv.interface_len());
+        let (mut ia, mut ua, mut ma) = action_buffers(&self.venv);
         self.venv.sample_actions(&mut ia, &mut ua, &mut ma);
         actions_dict(py, (n, l), ia, ua, ma)
     }
+}
+
+/// Zeroed action buffers for every agent of `venv`: interface `(n·L)`, user `(n)`, and the
+/// motor level's `(3n)` when it is learned (empty otherwise).
+fn action_buffers(venv: &VecEnv) -> (Vec<i64>, Vec<i64>, Vec<f32>) {
+    let n = venv.len();
+    let motor = if venv.learned_motor() { 3 * n } else { 0 };
+    (
+        vec![0; n * venv.interface_len()],
+        vec![0; n],
+        vec![0.0; motor],
+    )
 }
 
 /// The task names.
