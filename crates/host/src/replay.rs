@@ -51,7 +51,20 @@ pub enum ReplayError {
         topic: &'static str,
         /// The command that records it.
         recorder: &'static str,
+        /// Why reading stopped before the end of the file, if it did (see [`Track`]).
+        stopped_early: Option<String>,
     },
+}
+
+/// The messages on one topic of a recording, in file order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Track<T> {
+    /// What was read.
+    pub messages: Vec<T>,
+    /// Why reading stopped before the end of the file, if it did: the rest is damaged (a
+    /// chunk cut short when the recorder was killed, or corrupted bytes). Everything before
+    /// the damage is in `messages`; callers tell the user that the replay is partial.
+    pub stopped_early: Option<String>,
 }
 
 impl fmt::Display for ReplayError {
@@ -64,9 +77,21 @@ impl fmt::Display for ReplayError {
                 index,
                 reason,
             } => write!(f, "{topic} message {index}: {reason}"),
-            Self::Empty { topic, recorder } => write!(
+            Self::Empty {
+                topic,
+                recorder,
+                stopped_early: None,
+            } => write!(
                 f,
                 "no {topic} messages (record one with `{recorder} --record FILE.mcap`)"
+            ),
+            Self::Empty {
+                topic,
+                stopped_early: Some(why),
+                ..
+            } => write!(
+                f,
+                "no {topic} message before the file's first damaged record ({why})"
             ),
         }
     }
@@ -74,13 +99,26 @@ impl fmt::Display for ReplayError {
 
 impl std::error::Error for ReplayError {}
 
-/// Every message on `topic` (log time in ns, the JSON payload), in file order. A damaged tail
-/// (a chunk cut by a crash) ends the readable part.
+impl<T> Track<T> {
+    /// A line telling the user that only part of `file` plays, if so: `what` names the
+    /// messages ("frames", "pen samples").
+    pub fn partial_note(&self, file: &str, what: &str) -> Option<String> {
+        self.stopped_early.as_ref().map(|why| {
+            format!(
+                "{file}: replaying the {} {what} before the first damaged record ({why})",
+                self.messages.len()
+            )
+        })
+    }
+}
+
+/// Every message on `topic` (log time in ns, the JSON payload), in file order. The first
+/// damaged record (a chunk cut by a crash, a corrupted one) ends the readable part.
 fn read_topic(
     path: &Path,
     topic: &'static str,
     recorder: &'static str,
-) -> Result<Vec<(u64, serde_json::Value)>, ReplayError> {
+) -> Result<Track<(u64, serde_json::Value)>, ReplayError> {
     let bytes = std::fs::read(path).map_err(ReplayError::Io)?;
     if !bytes.starts_with(mcap::MAGIC) {
         return Err(ReplayError::Mcap(
@@ -91,8 +129,15 @@ fn read_topic(
     let stream = mcap::read::MessageStream::new_with_options(&bytes, options)
         .map_err(|e| ReplayError::Mcap(e.to_string()))?;
     let mut out = Vec::new();
+    let mut stopped_early = None;
     for message in stream {
-        let Ok(message) = message else { break };
+        let message = match message {
+            Ok(m) => m,
+            Err(e) => {
+                stopped_early = Some(e.to_string());
+                break;
+            }
+        };
         if message.channel.topic != topic {
             continue;
         }
@@ -104,46 +149,61 @@ fn read_topic(
         out.push((message.log_time, value));
     }
     if out.is_empty() {
-        return Err(ReplayError::Empty { topic, recorder });
+        return Err(ReplayError::Empty {
+            topic,
+            recorder,
+            stopped_early,
+        });
     }
-    Ok(out)
+    Ok(Track {
+        messages: out,
+        stopped_early,
+    })
 }
 
-/// The board's frames in a recording of `haptics omni --record`, in order.
-pub fn read_omni_frames(path: &Path) -> Result<Vec<OmniFrame>, ReplayError> {
-    const TOPIC: &str = "/omni/frame";
-    read_topic(path, TOPIC, "haptics omni")?
+/// Each message of `track` through `parse`; the first that fails is the error, naming it.
+fn parse_track<T>(
+    track: Track<(u64, serde_json::Value)>,
+    topic: &'static str,
+    parse: impl Fn(u64, &serde_json::Value) -> Result<T, String>,
+) -> Result<Track<T>, ReplayError> {
+    let messages = track
+        .messages
         .iter()
         .enumerate()
-        .map(|(index, (_, v))| {
-            frame_from_json(v).map_err(|reason| ReplayError::Message {
-                topic: TOPIC,
+        .map(|(index, (t, v))| {
+            parse(*t, v).map_err(|reason| ReplayError::Message {
+                topic,
                 index,
                 reason,
             })
         })
-        .collect()
+        .collect::<Result<_, _>>()?;
+    Ok(Track {
+        messages,
+        stopped_early: track.stopped_early,
+    })
+}
+
+/// The board's frames in a recording of `haptics omni --record`, in order.
+pub fn read_omni_frames(path: &Path) -> Result<Track<OmniFrame>, ReplayError> {
+    const TOPIC: &str = "/omni/frame";
+    let track = read_topic(path, TOPIC, "haptics omni")?;
+    parse_track(track, TOPIC, |_, v| frame_from_json(v))
 }
 
 /// The pen samples in a recording of `haptics magpen --record` (time in ns, position in m,
 /// MagPen frame), in order: the pen on the paper.
-pub fn read_magpen_pen(path: &Path) -> Result<Vec<(u64, [f64; 2])>, ReplayError> {
+pub fn read_magpen_pen(path: &Path) -> Result<Track<(u64, [f64; 2])>, ReplayError> {
     const TOPIC: &str = "/magpen/pen";
-    read_topic(path, TOPIC, "haptics magpen")?
-        .iter()
-        .enumerate()
-        .map(|(index, (t, v))| {
-            let p = &v["pose"]["position"];
-            match (p["x"].as_f64(), p["y"].as_f64()) {
-                (Some(x), Some(y)) if x.is_finite() && y.is_finite() => Ok((*t, [x, y])),
-                _ => Err(ReplayError::Message {
-                    topic: TOPIC,
-                    index,
-                    reason: "pose.position.x and .y must be finite numbers".into(),
-                }),
-            }
-        })
-        .collect()
+    let track = read_topic(path, TOPIC, "haptics magpen")?;
+    parse_track(track, TOPIC, |t, v| {
+        let p = &v["pose"]["position"];
+        match (p["x"].as_f64(), p["y"].as_f64()) {
+            (Some(x), Some(y)) if x.is_finite() && y.is_finite() => Ok((t, [x, y])),
+            _ => Err("pose.position.x and .y must be finite numbers".into()),
+        }
+    })
 }
 
 /// One `/omni/frame` message back into the frame the board sent.

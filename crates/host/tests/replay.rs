@@ -169,6 +169,113 @@ fn bad_recordings_are_refused_with_a_reason() {
     std::fs::remove_file(&not_mcap).ok();
 }
 
+/// Where the content of the `n`th chunk record starts and how long it is (MCAP: 8 magic
+/// bytes, then records of opcode u8, length u64 LE, content; a chunk is opcode 0x06).
+fn chunk_content(bytes: &[u8], n: usize) -> (usize, usize) {
+    let (mut at, mut seen) = (8, 0);
+    while at + 9 <= bytes.len() {
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        if bytes[at] == 0x06 {
+            if seen == n {
+                return (at + 9, len);
+            }
+            seen += 1;
+        }
+        at += 9 + len;
+    }
+    panic!("fewer than {} chunks", n + 1);
+}
+
+/// A recording cut in its middle or damaged from its first chunk on: the replay plays what
+/// comes before the damage and says so, or refuses the file saying it is damaged (not that
+/// it is empty).
+#[test]
+fn a_damaged_recording_replays_up_to_the_damage_and_says_so() {
+    let mcap = temp("damaged-source.mcap");
+    let out = haptics()
+        .args([
+            "omni",
+            "--device",
+            "sim",
+            "--duration",
+            "2",
+            "--status-every",
+            "0",
+        ])
+        .args(["--no-ipc", "--record"])
+        .arg(&mcap)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let recorded = serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()["frames"]
+        .as_u64()
+        .unwrap();
+    let bytes = std::fs::read(&mcap).unwrap();
+    let replay = |name: &str, damaged: Vec<u8>| {
+        let file = temp(name);
+        std::fs::write(&file, &damaged).unwrap();
+        let out = haptics()
+            .arg("omni")
+            .arg("--device")
+            .arg(format!("replay:{}", file.display()))
+            .args([
+                "--replay-pace",
+                "max",
+                "--app",
+                "none",
+                "--status-every",
+                "0",
+                "--no-ipc",
+            ])
+            .output()
+            .unwrap();
+        std::fs::remove_file(&file).ok();
+        let summary = serde_json::from_slice::<serde_json::Value>(&out.stdout).ok();
+        (
+            out.status.code(),
+            summary,
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+
+    // Cut in the middle of the second chunk (as by a crash): the frames of the first one
+    // play, with a note.
+    let (start, len) = chunk_content(&bytes, 1);
+    let (code, summary, err) = replay("damaged-middle.mcap", bytes[..start + len / 2].to_vec());
+    assert_eq!(code, Some(0), "{err}");
+    let played = summary.unwrap()["frames"].as_u64().unwrap();
+    assert!(
+        played > 0 && played < recorded,
+        "{played} of {recorded} frames"
+    );
+    assert!(
+        err.contains(&format!(
+            "replaying the {played} frames before the first damaged record"
+        )),
+        "{err}"
+    );
+
+    // Damage from the first chunk's compression field on (its header is 24 bytes of times
+    // and size, then the CRC and the compression's name): nothing to play, and the error
+    // says why.
+    let (start, _) = chunk_content(&bytes, 0);
+    let mut damaged = bytes.clone();
+    for b in &mut damaged[start + 24..start + 40] {
+        *b ^= 0x5a;
+    }
+    let (code, _, err) = replay("damaged-start.mcap", damaged);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("no /omni/frame message before the file's first damaged record"),
+        "{err}"
+    );
+    std::fs::remove_file(&mcap).ok();
+}
+
 /// `haptics magpen --record` on the virtual MagPen, then `haptics replay` of it: every
 /// recorded pen sample drives the loop again (re-running the guidance), stroke for stroke.
 #[test]
@@ -195,7 +302,7 @@ fn a_magpen_recording_replays_its_pen_through_the_guidance() {
         String::from_utf8_lossy(&out.stderr)
     );
     let live: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let recorded = host::replay::read_magpen_pen(&mcap).unwrap();
+    let recorded = host::replay::read_magpen_pen(&mcap).unwrap().messages;
     assert!(
         recorded.len() > 2000,
         "{} pen samples recorded",

@@ -303,7 +303,12 @@ pub fn run_cli(args: &OmniArgs, stop: &AtomicBool) -> Outcome {
             (r, hooks.sinks)
         } else if let Some(file) = args.device.strip_prefix("replay:") {
             let frames = match read_omni_frames(std::path::Path::new(file)) {
-                Ok(f) => f,
+                Ok(track) => {
+                    if let Some(note) = track.partial_note(file, "frames") {
+                        eprintln!("haptics: {note}");
+                    }
+                    track.messages
+                }
                 Err(e) => return fail(format!("--device {}: {e}", args.device)),
             };
             let pace = if args.replay_pace == "max" {
@@ -413,7 +418,12 @@ pub struct ReplayArgs {
 pub fn run_replay(args: &ReplayArgs, stop: &AtomicBool) -> Outcome {
     // A MagPen recording has pen samples; an Omni one has none (and board frames instead).
     match crate::replay::read_magpen_pen(&args.file) {
-        Ok(pen) => return crate::magpen::cli::run_replay(args, pen, stop),
+        Ok(pen) => {
+            if let Some(note) = pen.partial_note(&args.file.display().to_string(), "pen samples") {
+                eprintln!("haptics: {note}");
+            }
+            return crate::magpen::cli::run_replay(args, pen.messages, stop);
+        }
         Err(crate::replay::ReplayError::Empty { .. }) => {}
         Err(e) => {
             return Outcome {
