@@ -398,7 +398,12 @@ fn classify(path: &str, e: &serialport::Error) -> OpenError {
         K::Io(std::io::ErrorKind::NotFound) => OpenError::NotFound { path },
         K::Io(std::io::ErrorKind::PermissionDenied) => OpenError::PermissionDenied { path },
         // ENOTTY: nix says "Not a typewriter", libc "Inappropriate ioctl for device".
-        _ if text.contains("typewriter") || text.contains("inappropriate ioctl") => {
+        // EINVAL: a character device that refuses the terminal ioctls (/dev/urandom); a
+        // real port at 115200 baud does not.
+        _ if text.contains("typewriter")
+            || text.contains("inappropriate ioctl")
+            || text.contains("invalid argument") =>
+        {
             OpenError::NotATty { path }
         }
         _ if text.contains("no such device") => OpenError::NotFound { path },
@@ -476,9 +481,12 @@ mod tests {
             Err(OpenError::NotATty { .. })
         ));
         std::fs::remove_file(&file).unwrap();
-        let e = SerialLink::open("/dev/null").unwrap_err();
-        assert!(matches!(e, OpenError::NotATty { .. }), "{e:?}");
-        assert!(e.to_string().contains("not a serial port"), "{e}");
+        // /dev/null refuses the terminal ioctls with ENOTTY, /dev/urandom with EINVAL.
+        for dev in ["/dev/null", "/dev/urandom"] {
+            let e = SerialLink::open(dev).unwrap_err();
+            assert!(matches!(e, OpenError::NotATty { .. }), "{dev}: {e:?}");
+            assert!(e.to_string().contains("not a serial port"), "{e}");
+        }
     }
 
     #[test]
