@@ -39,12 +39,19 @@ enum Command {
     Magpen(host::magpen::cli::MagPenArgs),
 }
 
-/// A flag that Ctrl-C sets: the loops check it and end cleanly (safe state first).
-fn stop_on_ctrl_c() -> Result<Arc<AtomicBool>, String> {
+/// A flag that Ctrl-C (SIGINT), SIGTERM or SIGHUP sets: the loops check it and end cleanly
+/// (safe state first, recording finished). A second signal exits at once (status 130), for a
+/// run that does not end: the board's watchdog then turns the coils off.
+fn stop_on_signal() -> Result<Arc<AtomicBool>, String> {
     let stop = Arc::new(AtomicBool::new(false));
     let flag = Arc::clone(&stop);
-    ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
-        .map_err(|e| format!("cannot install the Ctrl-C handler: {e}"))?;
+    ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::Relaxed) {
+            eprintln!("haptics: second interrupt: exiting now");
+            std::process::exit(130);
+        }
+    })
+    .map_err(|e| format!("cannot install the Ctrl-C handler: {e}"))?;
     Ok(stop)
 }
 
@@ -60,22 +67,22 @@ fn finish(outcome: host::omni::cli::Outcome) -> Result<(), String> {
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
         Command::Echo(args) => {
-            let stop = stop_on_ctrl_c()?;
+            let stop = stop_on_signal()?;
             host::echo::run_cli(&args, &stop)
         }
         Command::Calibrate(args) => {
-            let stop = stop_on_ctrl_c()?;
+            let stop = stop_on_signal()?;
             let summary = host::calibrate::run_cli(&args, &stop)?;
             let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
             println!("{text}");
             Ok(())
         }
         Command::Replay(args) => {
-            let stop = stop_on_ctrl_c()?;
+            let stop = stop_on_signal()?;
             finish(host::omni::cli::run_replay(&args, &stop))
         }
         Command::Omni(args) => {
-            let stop = stop_on_ctrl_c()?;
+            let stop = stop_on_signal()?;
             finish(host::omni::cli::run_cli(&args, &stop))
         }
         Command::Devices(args) => {
@@ -84,7 +91,7 @@ fn run(cli: Cli) -> Result<(), String> {
             outcome.error.map_or(Ok(()), Err)
         }
         Command::Digitizer(args) => {
-            let stop = stop_on_ctrl_c()?;
+            let stop = stop_on_signal()?;
             let mut stdout = std::io::stdout().lock();
             let summary = host::digitizer::run_cli(&args, &stop, &mut stdout)?;
             if let Some(summary) = summary {
@@ -98,7 +105,7 @@ fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
         Command::VirtualBoard(args) => {
-            let stop = stop_on_ctrl_c()?;
+            let stop = stop_on_signal()?;
             let report = host::virtual_board::run_cli(&args, &stop, &mut |path| {
                 // The first line on stdout: the port hosts open (tests read it).
                 println!("{path}");
@@ -109,7 +116,7 @@ fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
         Command::Magpen(args) => {
-            let stop = stop_on_ctrl_c()?;
+            let stop = stop_on_signal()?;
             finish(host::magpen::cli::run_cli(&args, &stop))
         }
     }
