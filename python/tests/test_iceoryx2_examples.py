@@ -182,3 +182,24 @@ def test_rust_poses_reach_the_python_subscriber() -> None:
         assert p["axis"] == [0.0, 0.0, 1.0]
         assert p["state"] == ipc.TRACK_TRACKING
     assert "0 missed" in err
+
+
+@needs_bench
+def test_the_python_latency_tool_receives_every_pose_of_the_host_s_publisher() -> None:
+    assert BENCH is not None
+    tool = ROOT / "python" / "tools" / "ipc_latency_py.py"
+    run = subprocess.run(
+        [sys.executable, str(tool), "--seconds", "1", "--mode", "wait"]
+        + ["--bench", str(BENCH)],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert run.returncode == 0, run.stderr
+    report = json.loads(run.stdout)
+    assert report["source"]["published"] == 1000, report
+    assert report["received"] == 1000 and report["missed"] == 0, report
+    latency = report["latency_us"]
+    # Nearest-rank percentiles of real, positive latencies, in order.
+    assert 0 < latency["p50"] <= latency["p99"] <= latency["p99_9"] <= latency["max"]
