@@ -2,7 +2,8 @@
 //! board (`--device replay:FILE.mcap`) gives the same poses, frame by frame.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::ffi::OsStr;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn haptics() -> Command {
@@ -29,9 +30,9 @@ fn poses(path: &PathBuf) -> BTreeMap<u64, (String, String, String, String)> {
         .collect()
 }
 
-#[test]
-fn a_replayed_recording_gives_the_same_poses() {
-    let (mcap, live, again) = (temp("run.mcap"), temp("live.csv"), temp("again.csv"));
+/// `haptics omni` on the virtual Omni for 2 s, recorded to `mcap`, with `extra` flags; its
+/// summary (the run must succeed).
+fn record_omni(mcap: &Path, extra: &[&OsStr]) -> serde_json::Value {
     let out = haptics()
         .args([
             "omni",
@@ -43,9 +44,8 @@ fn a_replayed_recording_gives_the_same_poses() {
             "0",
         ])
         .arg("--record")
-        .arg(&mcap)
-        .arg("--poses")
-        .arg(&live)
+        .arg(mcap)
+        .args(extra)
         .output()
         .unwrap();
     assert!(
@@ -53,7 +53,13 @@ fn a_replayed_recording_gives_the_same_poses() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn a_replayed_recording_gives_the_same_poses() {
+    let (mcap, live, again) = (temp("run.mcap"), temp("live.csv"), temp("again.csv"));
+    let summary = record_omni(&mcap, &[OsStr::new("--poses"), live.as_os_str()]);
     let recorded_frames = summary["frames"].as_u64().unwrap();
     // Every stage on its channel with the schema Foxglove reads (the pose as a PoseInFrame).
     let bytes = std::fs::read(&mcap).unwrap();
@@ -192,26 +198,7 @@ fn chunk_content(bytes: &[u8], n: usize) -> (usize, usize) {
 #[test]
 fn a_damaged_recording_replays_up_to_the_damage_and_says_so() {
     let mcap = temp("damaged-source.mcap");
-    let out = haptics()
-        .args([
-            "omni",
-            "--device",
-            "sim",
-            "--duration",
-            "2",
-            "--status-every",
-            "0",
-        ])
-        .args(["--no-ipc", "--record"])
-        .arg(&mcap)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let recorded = serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()["frames"]
+    let recorded = record_omni(&mcap, &[OsStr::new("--no-ipc")])["frames"]
         .as_u64()
         .unwrap();
     let bytes = std::fs::read(&mcap).unwrap();
