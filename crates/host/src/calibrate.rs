@@ -29,14 +29,14 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use nalgebra::Vector3;
 use omni_track::calibrate::{self, Placement, Residual, Sample};
 use omni_track::{Device, Pose, TrackError};
-use protocol::device::{Fault, OmniFrame};
-use protocol::host::CoilCurrents;
-use protocol::{DeviceMessage, HostMessage, MAGNETOMETER_COUNT, StreamDecoder};
+use protocol::MAGNETOMETER_COUNT;
+use protocol::device::OmniFrame;
 use sim::VirtualOmni;
 
-use crate::board::{Link, LinkError, SimLink, VirtualBoard};
-use crate::omni::{self, DEVICE_TIMEOUT, OmniError};
-use crate::serial::SerialLink;
+use crate::omni;
+use board::omni::{OmniSession, OmniSessionError, OmniSettings};
+use board::serial::SerialLink;
+use board::{Link, LinkError, SimLink, SteppedLink};
 
 /// Settling time after a change of the currents or of the tool, before averaging (board time).
 pub const SETTLE: Duration = Duration::from_millis(20);
@@ -107,12 +107,11 @@ pub fn coil_patterns(i: f64) -> Vec<[f64; 3]> {
 pub enum CalibrateError {
     /// A flag or an input file is unusable (says which and why).
     Options(String),
-    /// Handshake or configuration failed.
-    Connect(OmniError),
+    /// Handshake or configuration failed, or the board went away, fell silent or reported a
+    /// fault other than a watchdog trip (the session's rules: `board::omni`).
+    Board(OmniSessionError),
     /// The board went away.
     Lost(LinkError),
-    /// The board reported a fault other than a watchdog trip.
-    Fault(String),
     /// A measurement did not complete in time (says what was missing).
     Timeout(String),
     /// A procedure could not determine its unknowns from the measurements.
@@ -136,12 +135,9 @@ impl fmt::Display for CalibrateError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Self::Options(e) => write!(f, "{e}"),
-            Self::Connect(e) => write!(f, "{e}"),
+            Self::Board(e @ OmniSessionError::Fault { .. }) => write!(f, "{e}"),
+            Self::Board(e) => write!(f, "{e}; the coils were commanded off"),
             Self::Lost(e) => write!(f, "{e}; the coils were commanded off"),
-            Self::Fault(e) => write!(
-                f,
-                "the board reported a fault, the coils were commanded off: {e}"
-            ),
             Self::Timeout(e) => write!(f, "{e}"),
             Self::Procedure { step, error } => write!(f, "{step}: {error}"),
             Self::Placement(e) => write!(f, "{e}"),
@@ -171,59 +167,11 @@ impl CalibrationLink for SimLink<VirtualOmni> {
 
 impl CalibrationLink for SerialLink {}
 
-/// The virtual Omni, not held to the wall clock: waiting for bytes advances the board 1 ms at a
-/// time until it sent something, as fast as this machine computes (`--fast`; tests). The board's
-/// time — which the measurements and its watchdog go by — then runs ahead of the wall clock.
-pub struct FastSimLink {
-    device: VirtualOmni,
-}
-
-/// Most board time one `receive` runs while the board says nothing (µs).
-const FAST_MAX_ADVANCE_US: u64 = 100_000;
-
-impl FastSimLink {
-    /// Wraps `device`.
-    pub fn new(device: VirtualOmni) -> Self {
-        Self { device }
-    }
-
-    /// The board.
-    pub fn device(&self) -> &VirtualOmni {
-        &self.device
-    }
-
-    /// The board, mutable.
-    pub fn device_mut(&mut self) -> &mut VirtualOmni {
-        &mut self.device
-    }
-}
-
-impl Link for FastSimLink {
-    fn send(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
-        self.device.write_bytes(bytes);
-        Ok(())
-    }
-
-    fn receive(&mut self, out: &mut Vec<u8>, deadline: Instant) -> Result<(), LinkError> {
-        let before = out.len();
-        self.device.read_bytes(out);
-        let mut advanced = 0;
-        while out.len() == before && advanced < FAST_MAX_ADVANCE_US && Instant::now() < deadline {
-            self.device.advance(1_000);
-            advanced += 1_000;
-            self.device.read_bytes(out);
-        }
-        Ok(())
-    }
-
-    fn name(&self) -> String {
-        "sim (fast)".into()
-    }
-}
-
-impl CalibrationLink for FastSimLink {
+/// The virtual Omni as fast as this machine computes (`--fast`; tests): see
+/// [`SteppedLink::fast`].
+impl CalibrationLink for SteppedLink<VirtualOmni> {
     fn virtual_omni(&mut self) -> Option<&mut VirtualOmni> {
-        Some(&mut self.device)
+        Some(self.device_mut())
     }
 }
 
@@ -384,43 +332,32 @@ impl Measurement {
     }
 }
 
-/// A connection to an Omni for calibrating: repeats the coil command with every batch of
-/// frames, clears watchdog trips, ends on any other fault, and commands zero currents when it
-/// is finished or dropped.
+/// A connection to an Omni for calibrating: an [`OmniSession`] (its rules: watchdog trips
+/// cleared, any other fault ends it, zero currents on every way out) that repeats the coil
+/// command with every batch of frames and at least every [`KEEP_ALIVE`], so the watchdog never
+/// starves while the user moves the tool.
 pub struct Session<'a, L: Link> {
-    link: &'a mut L,
+    board: OmniSession<&'a mut L>,
     stop: Option<&'a AtomicBool>,
-    decoder: StreamDecoder<DeviceMessage>,
-    bytes: Vec<u8>,
-    seq: u32,
     currents: [f64; 3],
     last_sent: Instant,
-    last_frame_at: Instant,
-    watchdog_trips: u32,
-    safe: bool,
 }
 
 impl<'a, L: Link> Session<'a, L> {
-    /// Handshakes and configures the board as the Omni loop does (`omni::connect`, ±16 G at
-    /// 1 kHz) with `current_limit` (A).
+    /// Handshakes and configures the board as the Omni loop does ([`OmniSettings::live`]:
+    /// ±16 G at 1 kHz) with `current_limit` (A).
     pub fn connect(
         link: &'a mut L,
         current_limit: f64,
         stop: Option<&'a AtomicBool>,
     ) -> Result<Self, CalibrateError> {
-        omni::connect(link, current_limit).map_err(CalibrateError::Connect)?;
-        let now = Instant::now();
+        let board = OmniSession::connect(link, OmniSettings::live(current_limit))
+            .map_err(CalibrateError::Board)?;
         let mut session = Self {
-            link,
+            board,
             stop,
-            decoder: StreamDecoder::new(),
-            bytes: Vec::with_capacity(4096),
-            seq: 0,
             currents: [0.0; 3],
-            last_sent: now,
-            last_frame_at: now,
-            watchdog_trips: 0,
-            safe: false,
+            last_sent: Instant::now(),
         };
         session.command([0.0; 3])?;
         Ok(session)
@@ -428,12 +365,12 @@ impl<'a, L: Link> Session<'a, L> {
 
     /// The link (to move the virtual Omni's tool).
     pub fn link(&mut self) -> &mut L {
-        self.link
+        self.board.link_mut()
     }
 
     /// Watchdog trips seen (and cleared) so far.
     pub fn watchdog_trips(&self) -> u32 {
-        self.watchdog_trips
+        u32::try_from(self.board.counters().watchdog_trips).unwrap_or(u32::MAX)
     }
 
     /// Commands `currents` (A) now and from then on.
@@ -443,14 +380,10 @@ impl<'a, L: Link> Session<'a, L> {
     }
 
     fn resend(&mut self) -> Result<(), CalibrateError> {
-        self.seq = self.seq.wrapping_add(1);
-        let message = HostMessage::SetCoilCurrents(CoilCurrents {
-            seq: self.seq,
-            currents: self.currents.map(|c| c as f32),
-        });
-        omni::send(self.link, &message).map_err(CalibrateError::Lost)?;
+        self.board
+            .command(self.currents)
+            .map_err(CalibrateError::Lost)?;
         self.last_sent = Instant::now();
-        self.safe = false;
         Ok(())
     }
 
@@ -460,43 +393,13 @@ impl<'a, L: Link> Session<'a, L> {
         if self.stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
             return Err(CalibrateError::Interrupted);
         }
-        self.bytes.clear();
-        let deadline = Instant::now() + Duration::from_millis(5);
-        self.link
-            .receive(&mut self.bytes, deadline)
-            .map_err(CalibrateError::Lost)?;
-        let now = Instant::now();
-        let mut tripped = false;
+        let trips = self.board.counters().watchdog_trips;
         let before = frames.len();
-        for m in self.decoder.feed(&self.bytes) {
-            match m {
-                Ok(DeviceMessage::OmniFrame(f)) => frames.push(f),
-                Ok(DeviceMessage::Fault(report)) => {
-                    if matches!(report.fault, Fault::Watchdog { .. }) {
-                        tripped = true;
-                    } else {
-                        return Err(CalibrateError::Fault(format!("{:?}", report.fault)));
-                    }
-                }
-                _ => {}
-            }
-        }
-        if tripped {
-            self.watchdog_trips += 1;
-            omni::send(self.link, &HostMessage::ClearFault).map_err(CalibrateError::Lost)?;
-        }
-        if frames.len() > before {
-            self.last_frame_at = now;
-        } else if now.duration_since(self.last_frame_at) > DEVICE_TIMEOUT {
-            return Err(CalibrateError::Lost(LinkError::Lost {
-                link: self.link.name(),
-                reason: format!(
-                    "no sensor frame for {} ms",
-                    now.duration_since(self.last_frame_at).as_millis()
-                ),
-            }));
-        }
-        if frames.len() > before || now.duration_since(self.last_sent) >= KEEP_ALIVE {
+        self.board
+            .receive(frames, Instant::now() + Duration::from_millis(5))
+            .map_err(CalibrateError::Board)?;
+        let tripped = self.board.counters().watchdog_trips > trips;
+        if frames.len() > before || self.last_sent.elapsed() >= KEEP_ALIVE {
             self.resend()?;
         }
         Ok(tripped)
@@ -582,7 +485,7 @@ impl<'a, L: Link> Session<'a, L> {
             if Instant::now() >= deadline {
                 return Err(CalibrateError::Timeout(format!(
                     "{}: a {:.3} s measurement did not complete in {:.1} s of wall time ({} frames)",
-                    self.link.name(),
+                    self.board.link().name(),
                     (settle + duration).as_secs_f64(),
                     wall.as_secs_f64(),
                     out.samples.len()
@@ -591,24 +494,10 @@ impl<'a, L: Link> Session<'a, L> {
         }
     }
 
-    /// Commands zero currents (the safe state); true if the link took it.
-    pub fn finish(mut self) -> bool {
-        self.safe_state()
-    }
-
-    fn safe_state(&mut self) -> bool {
-        self.seq = self.seq.wrapping_add(1);
-        self.currents = [0.0; 3];
-        self.safe = omni::send_safe(self.link, self.seq).is_ok();
-        self.safe
-    }
-}
-
-impl<L: Link> Drop for Session<'_, L> {
-    fn drop(&mut self) {
-        if !self.safe {
-            self.safe_state();
-        }
+    /// Commands zero currents (the safe state); true if the link took it. (A session dropped
+    /// without it commands them too.)
+    pub fn finish(self) -> bool {
+        self.board.finish()
     }
 }
 
@@ -1005,7 +894,7 @@ pub fn run_cli(args: &CalibrateArgs, stop: &AtomicBool) -> Result<serde_json::Va
         let board = omni::virtual_omni(args.seed)?;
         if args.fast {
             calibrate(
-                &mut FastSimLink::new(board),
+                &mut SteppedLink::fast(board),
                 start,
                 &options,
                 Some(stop),

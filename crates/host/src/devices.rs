@@ -2,7 +2,7 @@
 //!
 //! Lists the system's serial ports (`/sys/class/tty` on Linux) with their type, USB vendor and
 //! product IDs and serial number; every USB port is probed with the protocol handshake
-//! ([`crate::connect::connect`], short timeout) and shows the board's identity — kind,
+//! ([`board::handshake::connect`], short timeout) and shows the board's identity — kind,
 //! hardware revision, firmware and protocol versions, board ID, whether it is simulated — or
 //! why not (busy, no answer, another protocol version). Ports that are not USB are listed,
 //! not probed (bytes sent to an unknown serial device could mean anything to it). Ports
@@ -20,8 +20,8 @@ use protocol::ProtocolVersion;
 use protocol::device::DeviceHello;
 use serialport::SerialPortType;
 
-use crate::connect::{ConnectError, connect, kind_name};
-use crate::serial::{OpenError, SerialLink, UsbIdentity, system_ports, usb_identity};
+use board::handshake::{ConnectError, connect, kind_name};
+use board::serial::{OpenError, SerialLink, UsbIdentity, system_ports, usb_identity};
 
 /// `haptics devices` flags.
 #[derive(Args, Debug, Clone)]

@@ -3,16 +3,14 @@
 //!
 //! The loops: [`omni`] (sensor frame → tracking → application → force law → coils) and
 //! [`magpen`] (pen → Kalman → MPCC → stage). Both reach a board through [`board::Link`]
-//! (the virtual board in this process, or a recording: [`replay`]) and [`connect`] (the
+//! (the virtual board in this process, or a recording: [`replay`]) and [`board::handshake`] (the
 //! handshake); they record to MCAP ([`record`]).
 #![cfg_attr(
     not(test),
     deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
 
-pub mod board;
 pub mod calibrate;
-pub mod connect;
 pub mod devices;
 pub mod digitizer;
 pub mod echo;
@@ -22,6 +20,5 @@ pub mod magpen;
 pub mod omni;
 pub mod record;
 pub mod replay;
-pub mod serial;
 pub mod stats;
 pub mod virtual_board;

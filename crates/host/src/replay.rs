@@ -18,7 +18,7 @@ use protocol::device::{
 };
 use protocol::{Config, DeviceMessage, HostMessage, MagRange, PROTOCOL_VERSION, StreamDecoder};
 
-use crate::board::{Link, LinkError};
+use board::{Link, LinkError};
 
 /// How fast a recording plays.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -3,7 +3,7 @@
 //! close to the board's truth and tracks better than the design; the coils end off; the
 //! command line writes a file omni-track reads and refuses bad flags with exit status 2.
 //!
-//! The library tests run the board as fast as it computes ([`FastSimLink`]); the command-line
+//! The library tests run the board as fast as it computes ([`SteppedLink::fast`]); the command-line
 //! run without `--fast` runs it in real time.
 
 use std::path::PathBuf;
@@ -11,10 +11,8 @@ use std::process::Command;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use host::board::{Link, LinkError};
-use host::calibrate::{
-    CalibrateError, CalibrateOptions, CalibrationLink, FastSimLink, Session, calibrate,
-};
+use board::{Link, LinkError, SteppedLink};
+use host::calibrate::{CalibrateError, CalibrateOptions, CalibrationLink, Session, calibrate};
 use host::omni::device_model;
 use nalgebra::{Matrix3, Vector3};
 use omni_track::{Device, Tracker, TrackerConfig};
@@ -65,7 +63,10 @@ fn background_error(d: &Device<f64>, config: &OmniSimConfig) -> f64 {
 
 /// Median tracking error (m) over a few static placements with the coils driven: each
 /// placement's frames are tracked from scratch with each device; also the frames lost.
-fn median_tracking_error(link: &mut FastSimLink, devices: &[&Device<f64>]) -> Vec<(f64, usize)> {
+fn median_tracking_error(
+    link: &mut SteppedLink<VirtualOmni>,
+    devices: &[&Device<f64>],
+) -> Vec<(f64, usize)> {
     let places = [
         Vector3::new(0.010, -0.005, 0.060),
         Vector3::new(-0.020, 0.015, 0.055),
@@ -123,7 +124,7 @@ fn a_board_unlike_its_design_is_calibrated_to_its_truth_and_tracks_better() {
     assert!(design_bg > 3e-6, "{design_bg}");
     assert!(design_m > 0.04, "{design_m}");
 
-    let mut link = FastSimLink::new(VirtualOmni::new(config.clone()).unwrap());
+    let mut link = SteppedLink::fast(VirtualOmni::new(config.clone()).unwrap());
     let wall = Instant::now();
     let mut lines = Vec::new();
     let cal = calibrate(&mut link, start, &options(), None, &mut |l| {
@@ -229,7 +230,7 @@ fn a_board_unlike_its_design_is_calibrated_to_its_truth_and_tracks_better() {
 /// A link that stops the calibration (through its Ctrl-C flag) once the coils have been
 /// driven for a while, and remembers the last current command.
 struct Interrupting<'a> {
-    inner: FastSimLink,
+    inner: SteppedLink<VirtualOmni>,
     stop: &'a AtomicBool,
     decoder: StreamDecoder<HostMessage>,
     driven: u32,
@@ -269,7 +270,7 @@ impl CalibrationLink for Interrupting<'_> {
 fn an_interrupted_calibration_leaves_the_coils_off() {
     let stop = AtomicBool::new(false);
     let mut link = Interrupting {
-        inner: FastSimLink::new(VirtualOmni::new(OmniSimConfig::omni_v2()).unwrap()),
+        inner: SteppedLink::fast(VirtualOmni::new(OmniSimConfig::omni_v2()).unwrap()),
         stop: &stop,
         decoder: StreamDecoder::new(),
         driven: 0,
@@ -286,7 +287,7 @@ fn an_interrupted_calibration_leaves_the_coils_off() {
 
 #[test]
 fn bad_options_and_models_are_refused_before_the_board_is_touched() {
-    let mut link = FastSimLink::new(VirtualOmni::new(OmniSimConfig::omni_v2()).unwrap());
+    let mut link = SteppedLink::fast(VirtualOmni::new(OmniSimConfig::omni_v2()).unwrap());
     for (options, says) in [
         (
             CalibrateOptions {

@@ -7,7 +7,7 @@
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-use host::board::{Link, LinkError, SimLink};
+use board::{Link, LinkError, SimLink};
 use host::omni::{
     App, AppKind, ForceMapSettings, FrameOutcome, Hooks, OmniError, OmniOptions, OmniStats, Sink,
     device_model, run, virtual_omni,

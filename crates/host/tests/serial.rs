@@ -8,9 +8,9 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use host::board::{Link, LinkError};
-use host::connect::{ConnectError, connect};
-use host::serial::{OpenError, SerialLink};
+use board::handshake::{ConnectError, connect};
+use board::serial::{OpenError, SerialLink};
+use board::{Link, LinkError};
 use protocol::device::DeviceKind;
 use protocol::{DeviceMessage, StreamDecoder};
 

@@ -7,6 +7,8 @@
 //! back to the safe command — hold the stage where it is and ramp α to zero at its rate limit —
 //! whenever a solve fails, and start cold on the next step.
 
+use std::fmt;
+use std::str::FromStr;
 use std::time::Instant;
 
 use nalgebra::Vector2;
@@ -623,5 +625,104 @@ impl Controller for NoGuidance {
 
     fn name(&self) -> &'static str {
         "none"
+    }
+}
+
+/// A regular drawing speed (m/s): the speed of the timed reference of `mpc` and `open-loop`
+/// (the thesis tuned them "to work well at regular drawing speeds").
+pub const REGULAR_DRAWING_SPEED: f64 = 0.03;
+
+/// The controllers of this crate by name: what `haptics magpen --controller` and `magpen-eval`
+/// choose from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ControllerKind {
+    /// Ours: MPCC with a time-free reference.
+    Mpcc,
+    /// Time-dependent MPC tracking `s(v·t)`.
+    Mpc,
+    /// dePENd*: the magnet follows `s(v·t)` open loop.
+    OpenLoop,
+    /// PD on the deviation from the path (Kianzad-style).
+    Pd,
+    /// No guidance (electromagnet off).
+    None,
+}
+
+impl ControllerKind {
+    /// All controllers, in table order.
+    pub const ALL: [ControllerKind; 5] = [
+        ControllerKind::OpenLoop,
+        ControllerKind::Mpc,
+        ControllerKind::Mpcc,
+        ControllerKind::Pd,
+        ControllerKind::None,
+    ];
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Mpcc => "mpcc",
+            Self::Mpc => "mpc",
+            Self::OpenLoop => "open-loop",
+            Self::Pd => "pd",
+            Self::None => "none",
+        }
+    }
+}
+
+/// An unknown controller name.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct UnknownController(pub String);
+
+impl fmt::Display for UnknownController {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "unknown controller `{}` (expected one of: mpcc, mpc, open-loop, pd, none)",
+            self.0
+        )
+    }
+}
+
+impl std::error::Error for UnknownController {}
+
+impl FromStr for ControllerKind {
+    type Err = UnknownController;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|c| c.name() == s)
+            .ok_or_else(|| UnknownController(s.to_owned()))
+    }
+}
+
+impl ControllerKind {
+    /// Builds the controller: the MPCC problem `config` (also the force model and limits of
+    /// the baselines), `reference_speed` (m/s) for the timed ones, and the plan stage whose
+    /// position is sent as the set-point.
+    pub fn build(
+        self,
+        config: MpccConfig,
+        reference_speed: f64,
+        command_stage: usize,
+    ) -> Result<Box<dyn Controller>, crate::solver::SolveError> {
+        let limits = config.limits;
+        Ok(match self {
+            Self::Mpcc | Self::Mpc => {
+                let mut c = config;
+                if self == Self::Mpc {
+                    c.progress = Progress::Timed {
+                        speed: reference_speed,
+                    };
+                }
+                Box::new(OptimalController::new(c, command_stage)?)
+            }
+            Self::OpenLoop => Box::new(OpenLoop {
+                speed: reference_speed,
+                limits,
+            }),
+            Self::Pd => Box::new(Pd::new(config)),
+            Self::None => Box::new(NoGuidance { limits }),
+        })
     }
 }

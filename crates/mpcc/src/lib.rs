@@ -8,11 +8,8 @@
 )]
 
 pub mod controller;
-pub mod eval;
 pub mod kalman;
 pub mod metrics;
 pub mod model;
 pub mod path;
-pub mod plot;
-pub mod session;
 pub mod solver;

@@ -447,3 +447,12 @@ impl MpccConfig {
             + w.progress_rate * dr * dr
     }
 }
+
+/// Whether `path` lies within the stage travel of `limits`.
+pub fn within_travel(path: &crate::path::Path, limits: &Limits) -> bool {
+    let (lo, hi) = path.bounding_box();
+    lo.x >= limits.position_min[0]
+        && lo.y >= limits.position_min[1]
+        && hi.x <= limits.position_max[0]
+        && hi.y <= limits.position_max[1]
+}

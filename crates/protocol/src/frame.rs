@@ -165,13 +165,21 @@ impl core::fmt::Display for DecodeError {
 /// Encodes `message` as one wire frame (COBS, delimiter included) at the start of `out` and
 /// returns the bytes written. A buffer of [`MAX_FRAME_LEN`] bytes always suffices.
 pub fn encode<'a, M: Message>(message: &M, out: &'a mut [u8]) -> Result<&'a [u8], EncodeError> {
+    encode_with_version(message, PROTOCOL_VERSION, out)
+}
+
+/// [`encode`] as a peer speaking `version` would write the frame: that version in the header,
+/// the CRC over it. For tests, and for serving a board of another protocol version
+/// (`haptics virtual-board --protocol 2.0`): a receiver of this crate's version then sees
+/// [`DecodeError::VersionMismatch`] when the majors differ.
+pub fn encode_with_version<'a, M: Message>(
+    message: &M,
+    version: ProtocolVersion,
+    out: &'a mut [u8],
+) -> Result<&'a [u8], EncodeError> {
     let mut raw = [0u8; MAX_RAW_FRAME_LEN];
     let (header, rest) = raw.split_at_mut(HEADER_LEN);
-    header.copy_from_slice(&[
-        PROTOCOL_VERSION.major,
-        PROTOCOL_VERSION.minor,
-        M::DIRECTION.tag(),
-    ]);
+    header.copy_from_slice(&[version.major, version.minor, M::DIRECTION.tag()]);
     let payload_room = rest.len().saturating_sub(CRC_LEN);
     let payload_len = match rest.get_mut(..payload_room) {
         Some(room) => postcard::to_slice(message, room)
@@ -327,6 +335,35 @@ mod tests {
             ]
         );
         assert_eq!(decode::<DeviceMessage>(wire), Ok(msg));
+    }
+
+    #[test]
+    fn frames_of_another_version_are_read_as_such() {
+        let msg = DeviceMessage::Heartbeat(Heartbeat {
+            seq: 0,
+            uptime_us: 0x0100_0000_0000,
+        });
+        let (mut a, mut b) = ([0u8; MAX_FRAME_LEN], [0u8; MAX_FRAME_LEN]);
+        let ours = encode_with_version(&msg, PROTOCOL_VERSION, &mut a).unwrap();
+        assert_eq!(
+            ours,
+            encode(&msg, &mut b).unwrap(),
+            "same bytes as `encode`"
+        );
+        assert_eq!(decode::<DeviceMessage>(ours), Ok(msg));
+        let theirs = ProtocolVersion { major: 7, minor: 2 };
+        let other = encode_with_version(&msg, theirs, &mut a).unwrap();
+        assert_eq!(
+            decode::<DeviceMessage>(other),
+            Err(DecodeError::VersionMismatch {
+                ours: PROTOCOL_VERSION,
+                theirs
+            })
+        );
+        // Another minor of our major is read.
+        let minor = ProtocolVersion { major: 1, minor: 9 };
+        let newer = encode_with_version(&msg, minor, &mut a).unwrap();
+        assert_eq!(decode::<DeviceMessage>(newer), Ok(msg));
     }
 
     #[test]

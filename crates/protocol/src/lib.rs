@@ -53,7 +53,9 @@ pub mod stream;
 
 pub use config::{Config, DeviceConfig, MagDataRate, MagPenConfig, MagRange, OmniConfig};
 pub use device::DeviceMessage;
-pub use frame::{DecodeError, EncodeError, Malformed, decode, decode_in_place, encode};
+pub use frame::{
+    DecodeError, EncodeError, Malformed, decode, decode_in_place, encode, encode_with_version,
+};
 pub use handshake::{Handshake, HandshakeError, HandshakeState, ProtocolVersion, accept_hello};
 pub use host::{HostMessage, InvalidCommand};
 pub use stream::StreamDecoder;

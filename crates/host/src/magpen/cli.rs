@@ -5,17 +5,17 @@ use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 
 use clap::Args;
-use mpcc::eval::ControllerKind;
-use mpcc::path::{Path, STAGE_CENTRE, Shape};
+use mpcc::controller::ControllerKind;
+use mpcc::path::{Path, Shape};
 use protocol::device::DeviceKind;
 use sim::UserProfile;
 
-use super::boards::SerialMagPen;
 use super::pens::TabletPen;
 use super::{HostError, LoopStats, MagPenOptions};
 use crate::digitizer::{EvdevPen, MapArgs};
 use crate::omni::cli::Outcome;
-use crate::serial::SerialLink;
+use board::serial::SerialLink;
+use board::{SimLink, StageSession};
 
 /// `haptics magpen` flags.
 #[derive(Args, Debug, Clone)]
@@ -64,18 +64,8 @@ pub fn load_path(
     shape: Option<Shape>,
 ) -> Result<Path, String> {
     match (path, shape) {
-        (Some(file), _) => {
-            let mut p = Path::load(file, svg_scale)
-                .map_err(|e| format!("--path {}: {e}", file.display()))?;
-            if file
-                .extension()
-                .is_some_and(|e| e.eq_ignore_ascii_case("svg"))
-            {
-                let (lo, hi) = p.bounding_box();
-                p = p.transformed(0.0, 1.0, STAGE_CENTRE - (lo + hi) * 0.5);
-            }
-            Ok(p)
-        }
+        (Some(file), _) => Path::load_reference(file, svg_scale)
+            .map_err(|e| format!("--path {}: {e}", file.display())),
         (None, Some(s)) => Ok(Path::shape(s)),
         (None, None) => Ok(Path::shape(Shape::Dog)),
     }
@@ -124,14 +114,14 @@ fn run_serial(
     let pen = EvdevPen::open(tablet, &args.map.options()).map_err(HostError::Digitizer)?;
     let mut link =
         SerialLink::open(&args.device).map_err(|e| HostError::Open(args.device.clone(), e))?;
-    let connected = crate::connect::connect(
+    let connected = board::handshake::connect(
         &mut link,
         Some(DeviceKind::MagPen),
-        crate::connect::DEFAULT_TIMEOUT,
+        board::handshake::DEFAULT_TIMEOUT,
     )
     .map_err(HostError::Connect)?;
-    let board = SerialMagPen::new(link, connected.leftover);
-    super::run(board, &mut TabletPen::new(pen), options, stop, status)
+    let session = StageSession::after_handshake(link, &connected.leftover);
+    super::run(session, &mut TabletPen::new(pen), options, stop, status)
 }
 
 /// Runs `haptics magpen`.
@@ -203,8 +193,8 @@ pub fn run_replay(
         record: None,
         ipc_root: Some(args.ipc_root.clone()),
     };
-    let board = match mpcc::eval::virtual_board() {
-        Ok(b) => super::boards::PacedMagPen::new(b),
+    let board = match magpen_lab::eval::virtual_board() {
+        Ok(b) => StageSession::new(SimLink::new(b)),
         Err(e) => return fail(format!("virtual MagPen: {e:?}")),
     };
     let mut recorded = super::pens::RecordedPen::new(pen);

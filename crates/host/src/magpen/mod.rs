@@ -2,7 +2,7 @@
 //!
 //! pen samples (digitizer) → Kalman filter → controller (MPCC or a baseline) → stage set-point
 //! and intensity → board, in real time: a 500 Hz loop that plans every 10 ms and sends a
-//! set-point every tick. The board is a [`boards::MagPenBoard`] (the virtual MagPen in this
+//! set-point every tick. The board is a [`board::StageSession`] over any [`board::Link`] (the virtual MagPen in this
 //! process, or a serial port) and the pen a [`pens::PenSource`] (the simulated user on the
 //! virtual MagPen, or a tablet through evdev); [`run`] is the same loop for every pairing.
 //!
@@ -17,7 +17,6 @@
 //! Ctrl-C, a device fault, a lost board or digitizer — the safe state is commanded first
 //! (intensity 0, stage held).
 
-pub mod boards;
 pub mod cli;
 pub mod pens;
 
@@ -25,17 +24,15 @@ use std::fmt;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use mpcc::controller::{Command, Observation, safe_command};
-use mpcc::eval::{ControllerKind, EvalSetup};
+use board::{Link, LinkError, SimLink, StageSession, StageSessionError};
+use mpcc::controller::{Command, ControllerKind, Observation, REGULAR_DRAWING_SPEED, safe_command};
 use mpcc::kalman::{PenFilter, PenFilterConfig};
+use mpcc::model::MpccConfig;
 use mpcc::path::Path;
-use mpcc::session::{SessionError, StageLink};
 use nalgebra::Vector2;
-use protocol::device::Fault;
 use sim::UserProfile;
 
 use crate::record::{MagPenRecorder, RecordError};
-use boards::MagPenBoard;
 use pens::{PenReading, PenSource};
 
 /// The loop's period: the digitizer's 500 Hz. The controller plans every `dt` (10 ms) and
@@ -78,9 +75,11 @@ pub struct MagPenOptions {
 #[derive(Debug)]
 pub enum HostError {
     /// The board did not come up (homing, parking).
-    Session(SessionError),
+    Session(StageSessionError),
     /// The controller could not be built.
-    Controller(String),
+    Controller(mpcc::solver::SolveError),
+    /// The virtual MagPen could not be built.
+    VirtualBoard(String),
     /// The simulated user could not be built.
     Hand(sim::pen::HandError),
     /// The reference leaves the stage travel.
@@ -90,9 +89,9 @@ pub enum HostError {
     /// The IPC topics could not be opened.
     Ipc(crate::ipc::IpcError),
     /// The serial port cannot be opened.
-    Open(String, crate::serial::OpenError),
+    Open(String, board::serial::OpenError),
     /// The handshake with a serial board failed.
-    Connect(crate::connect::ConnectError),
+    Connect(board::handshake::ConnectError),
     /// The digitizer cannot be opened or read.
     Digitizer(crate::digitizer::DigitizerError),
     /// The board reported a fault other than a watchdog trip; the loop ended in the safe
@@ -118,6 +117,7 @@ impl fmt::Display for HostError {
         match self {
             Self::Session(e) => write!(f, "MagPen board: {e}"),
             Self::Controller(e) => write!(f, "controller: {e}"),
+            Self::VirtualBoard(e) => write!(f, "virtual MagPen: {e}"),
             Self::Hand(e) => write!(f, "simulated user: {e}"),
             Self::OutsideTravel => f.write_str("the reference leaves the stage travel"),
             Self::Record(e) => write!(f, "--record: {e}"),
@@ -283,24 +283,18 @@ struct Stroke {
 /// Runs the live loop on `board` with pen readings from `pen` until the duration ends or
 /// `stop` is set; `status` receives a line every `status_every` seconds. The board is homed
 /// first (a real board takes seconds), then strokes follow one another.
-pub fn run<B: MagPenBoard, P: PenSource<B>>(
-    board: B,
+pub fn run<L: Link, P: PenSource<L>>(
+    mut link: StageSession<L>,
     pen: &mut P,
     options: &MagPenOptions,
     stop: &AtomicBool,
     status: &mut dyn FnMut(&str),
 ) -> Result<LoopStats, HostError> {
-    let setup = EvalSetup::new(
-        options.path.clone(),
-        options.controller,
-        options.user,
-        options.seed,
-    );
-    let cfg = setup.mpcc;
+    let cfg = MpccConfig::default();
     let limits = cfg.limits;
     // The reference in force: `--path`/`--shape`, replaced whenever another process sends one.
     let mut path = options.path.clone();
-    if !mpcc::eval::within_travel(&path, &limits) {
+    if !mpcc::model::within_travel(&path, &limits) {
         return Err(HostError::OutsideTravel);
     }
     // Everything that takes time is set up before the board is: once homed, it expects a
@@ -324,20 +318,19 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
     };
     let mut controller = options
         .controller
-        .build(cfg, setup.reference_speed, 1)
-        .map_err(|e| HostError::Controller(e.to_string()))?;
-    let mut link = StageLink::new(board);
+        .build(cfg, REGULAR_DRAWING_SPEED, 1)
+        .map_err(HostError::Controller)?;
     let tick = LOOP_PERIOD;
     // Homing runs in real time too (a real board takes that long).
     let homing_period = Duration::from_secs_f64(cfg.dt);
     link.connect(
-        &mut |b: &mut B| b.wait_until(Instant::now() + homing_period),
+        &mut |b: &mut L| b.wait_until(Instant::now() + homing_period),
         3_000,
     )
     .map_err(HostError::Session)?;
 
     // Pen readings from before the board was ready are not part of any stroke.
-    pen.poll(link.transport_mut(), &mut Vec::new())?;
+    pen.poll(link.link_mut(), &mut Vec::new())?;
     let mut stats = LoopStats::default();
     let mut ended: Option<HostError> = None;
     let wall0 = Instant::now();
@@ -352,17 +345,26 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
         // Sleep to the next tick (a virtual board runs forward meanwhile).
         let now = Instant::now();
         if next_tick > now {
-            link.transport_mut().wait_until(next_tick);
+            link.link_mut().wait_until(next_tick);
         } else if now - next_tick > tick {
             stats.deadline_misses += 1;
             next_tick = now;
         }
         next_tick += tick;
         let started = Instant::now();
-        link.poll();
-        if let Some(e) = link.transport_mut().take_lost() {
-            ended = Some(HostError::Lost(e.to_string(), Box::default()));
-            break;
+        // The session rules: a watchdog trip (this host was late; the board is already safe)
+        // is cleared and counted; any other fault (stage limit, over-temperature, ...) ends
+        // the run in the safe state.
+        match link.poll() {
+            Ok(()) => {}
+            Err(StageSessionError::Fault(report)) => {
+                ended = Some(HostError::Fault(format!("{report:?}"), Box::default()));
+                break;
+            }
+            Err(e) => {
+                ended = Some(HostError::Lost(e.to_string(), Box::default()));
+                break;
+            }
         }
         let frames = link.counters().frames;
         if frames != last_frame.0 {
@@ -378,11 +380,11 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
             break;
         }
         readings.clear();
-        if let Err(e) = pen.poll(link.transport_mut(), &mut readings) {
+        if let Err(e) = pen.poll(link.link_mut(), &mut readings) {
             ended = Some(HostError::Lost(e.to_string(), Box::default()));
             break;
         }
-        let pen_now_us = pen.now_us(link.transport_mut());
+        let pen_now_us = pen.now_us(link.link());
         for r in &readings {
             let p = Vector2::new(r.position_m[0], r.position_m[1]);
             // The pen touching down starts a stroke: a fresh controller and filter.
@@ -426,18 +428,6 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
                 });
             }
         }
-        // A watchdog trip means this host was late (the board saw no command for 50 ms):
-        // the board is already safe; clear it and go on, counting it. Any other fault
-        // (stage limit, over-temperature, ...) ends the run in the safe state.
-        if let Some(report) = link.take_fault() {
-            if matches!(report.fault, Fault::Watchdog { .. }) {
-                stats.watchdog_trips += 1;
-                link.clear_fault();
-            } else {
-                ended = Some(HostError::Fault(format!("{report:?}"), Box::default()));
-                break;
-            }
-        }
         let stage = link.stage();
         let (stage_p, stage_v) = stage.map_or((path.start(), Vector2::zeros()), |s| {
             (s.position, s.velocity)
@@ -450,7 +440,7 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
             let points: Vec<Vector2<f64>> =
                 r.points.iter().map(|p| Vector2::new(p[0], p[1])).collect();
             match mpcc::path::Path::from_points(&points, r.closed) {
-                Ok(new) if mpcc::eval::within_travel(&new, &limits) => {
+                Ok(new) if mpcc::model::within_travel(&new, &limits) => {
                     controller.replace_reference(&path, &new);
                     path = new;
                     stats.references += 1;
@@ -470,17 +460,16 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
         let Some(s) = stroke.as_mut() else {
             // Between strokes: park the magnet, switched off, at the start of the path.
             let start = path.start();
-            link.command(&Command {
-                position: start,
-                velocity: Vector2::zeros(),
-                intensity: 0.0,
-            });
+            if let Err(e) = link.command(start, Vector2::zeros(), 0.0) {
+                ended = Some(HostError::Lost(e.to_string(), Box::default()));
+                break;
+            }
             let parked = stage.is_some_and(|st| {
                 (st.position - start).norm() < PARKED_WITHIN.0
                     && st.velocity.norm() < PARKED_WITHIN.1
             });
             if parked {
-                pen.parked(link.transport_mut(), &path)?;
+                pen.parked(link.link_mut(), &path)?;
             }
             if options
                 .duration
@@ -535,7 +524,10 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
                 .unwrap_or_else(|| safe_command(&limits, stage_p, 0.0, cfg.dt))
         };
         s.last_command = Some(command);
-        link.command(&command);
+        if let Err(e) = send(&mut link, &command) {
+            ended = Some(HostError::Lost(e.to_string(), Box::default()));
+            break;
+        }
         let compute = started.elapsed();
         stats.compute_s.push(compute.as_secs_f64());
         if planning {
@@ -625,15 +617,17 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
     let hold = link.stage().map_or(path.start(), |s| s.position);
     let mut safe: Command = safe_command(&limits, hold, 0.0, cfg.dt);
     safe.intensity = 0.0;
-    link.command(&safe);
-    link.poll();
+    // The link may be gone already; the board's watchdog then switches the magnet off.
+    let _ = send(&mut link, &safe);
+    let _ = link.poll();
     let c = link.counters();
+    stats.watchdog_trips = c.watchdog_trips;
     stats.frames = c.frames;
     stats.bad_frames = c.bad_frames;
     stats.commands = c.commands;
     stats.faults = c.faults;
     stats.last_fault = link.last_fault().map(|f| format!("{f:?}"));
-    stats.dropped_us = link.transport_mut().dropped_us();
+    stats.dropped_us = link.link().dropped_us();
     if let Some((_, topics, pubs)) = &topics {
         stats.ipc_dropped = topics.ipc_dropped();
         stats.ipc_counters = Some(topics.counters());
@@ -663,14 +657,19 @@ pub fn run_sim(
     stop: &AtomicBool,
     status: &mut dyn FnMut(&str),
 ) -> Result<LoopStats, HostError> {
-    let device = mpcc::eval::virtual_board()
-        .map_err(|_| HostError::Controller("stage configuration refused".into()))?;
+    let device = magpen_lab::eval::virtual_board()
+        .map_err(|e| HostError::VirtualBoard(format!("stage configuration refused: {e:?}")))?;
     let mut user = pens::SimulatedUser::new(options.user, options.seed);
     run(
-        boards::PacedMagPen::new(device),
+        StageSession::new(SimLink::new(device)),
         &mut user,
         options,
         stop,
         status,
     )
+}
+
+/// Sends a controller's command.
+fn send<L: Link>(link: &mut StageSession<L>, command: &Command) -> Result<(), LinkError> {
+    link.command(command.position, command.velocity, command.intensity)
 }

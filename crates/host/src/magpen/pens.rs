@@ -8,11 +8,11 @@
 //! [`super::PEN_UP_ENDS_STROKE`] without contact, then parks the magnet, switched off, at the
 //! start of the path until the pen touches down again.
 
+use board::SimLink;
 use mpcc::path::Path;
-use sim::{Digitizer, Hand, PenSample, UserProfile};
+use sim::{Digitizer, Hand, PenSample, UserProfile, VirtualMagPen};
 
 use super::HostError;
-use super::boards::PacedMagPen;
 use crate::digitizer::{DigitizerSample, EvdevPen};
 
 /// One pen report, on its source's clock.
@@ -63,6 +63,9 @@ impl SimulatedUser {
     }
 }
 
+/// The virtual MagPen in this process, held to the wall clock.
+type PacedMagPen = SimLink<VirtualMagPen>;
+
 impl PenSource<PacedMagPen> for SimulatedUser {
     fn poll(
         &mut self,
@@ -70,9 +73,9 @@ impl PenSource<PacedMagPen> for SimulatedUser {
         out: &mut Vec<PenReading>,
     ) -> Result<(), HostError> {
         self.samples.clear();
-        board.device.pen_samples(&mut self.samples);
+        board.device_mut().pen_samples(&mut self.samples);
         // A participant who reached the end of the path has lifted the pen.
-        let contact = board.device.hand().is_some_and(|h| !h.finished());
+        let contact = board.device().hand().is_some_and(|h| !h.finished());
         out.extend(self.samples.iter().map(|s| PenReading {
             time_us: s.time_us,
             position_m: s.position_m,
@@ -82,18 +85,18 @@ impl PenSource<PacedMagPen> for SimulatedUser {
     }
 
     fn now_us(&self, board: &PacedMagPen) -> u64 {
-        board.device.now_us()
+        board.device().now_us()
     }
 
     fn parked(&mut self, board: &mut PacedMagPen, path: &Path) -> Result<(), HostError> {
-        if board.device.hand().is_some_and(|h| !h.finished()) {
+        if board.device().hand().is_some_and(|h| !h.finished()) {
             return Ok(()); // already drawing: the pen's first samples are on their way
         }
         let intended: Vec<[f64; 2]> = path.resample(5e-4).iter().map(|p| [p.x, p.y]).collect();
-        let config = mpcc::eval::participant(self.profile, self.participant);
+        let config = magpen_lab::eval::participant(self.profile, self.participant);
         let hand = Hand::new(intended, config).map_err(HostError::Hand)?;
         board
-            .device
+            .device_mut()
             .attach_hand(hand, Digitizer::sensel_morph(self.participant ^ 0xD161));
         self.participant += 1;
         Ok(())

@@ -12,9 +12,9 @@ use super::{
     App, AppKind, Bump, ForceMapSettings, Hooks, OmniError, OmniOptions, OmniRecorder, OmniStats,
     PoseLog, Sink, device_model, run, virtual_omni,
 };
-use crate::board::{Link, SimLink};
 use crate::replay::{Pace, ReplayLink, read_omni_frames};
-use crate::serial::SerialLink;
+use board::serial::SerialLink;
+use board::{Link, SimLink};
 
 /// `haptics omni` flags.
 #[derive(Args, Debug, Clone)]
@@ -402,7 +402,7 @@ pub struct ReplayArgs {
     /// MagPen recordings: the guidance re-run on the recorded pen (mpcc | mpc | open-loop | pd |
     /// none).
     #[arg(long, default_value = "mpcc")]
-    pub controller: mpcc::eval::ControllerKind,
+    pub controller: mpcc::controller::ControllerKind,
     /// MagPen recordings: the reference drawn, as recorded (`--shape NAME`; default dog).
     #[arg(long, conflicts_with = "path")]
     pub shape: Option<mpcc::path::Shape>,

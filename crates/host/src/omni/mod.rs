@@ -8,7 +8,7 @@
 //! ```
 //!
 //! The loop is driven by the board's frames, over any [`Link`]: the virtual Omni in this
-//! process ([`crate::board::SimLink`], held to the wall clock) or a serial port. It measures the
+//! process ([`board::SimLink`], held to the wall clock) or a serial port. It measures the
 //! latency from a frame's bytes arriving to its command leaving and counts deadline misses (a
 //! frame answered later than one frame period, or frames the board numbered but that never
 //! arrived). On exit — `--duration`, Ctrl-C, a fault, the board going away — zero currents are
@@ -39,9 +39,9 @@ use sim::{OmniHand, OmniHandConfig, OmniSimConfig, VirtualOmni};
 pub use app::{App, AppKind, Bump, ForceMapSettings, ToolState};
 pub use sinks::{OmniRecorder, POSE_LOG_HEADER, PoseLog, Sink};
 
-use crate::board::{Link, LinkError};
-use crate::connect::ConnectError;
 use crate::stats::Histogram;
+use board::handshake::ConnectError;
+use board::{Link, LinkError};
 
 /// The sensor frame period the loop is built for (the LIS3MDL's fastest rate, 1 kHz).
 pub const FRAME_PERIOD: Duration = Duration::from_millis(1);
@@ -412,7 +412,7 @@ pub(crate) fn connect(
     link: &mut dyn Link,
     current_limit: f64,
 ) -> Result<StreamDecoder<DeviceMessage>, OmniError> {
-    let connected = crate::connect::connect(link, Some(DeviceKind::Omni), Duration::from_secs(2))
+    let connected = board::handshake::connect(link, Some(DeviceKind::Omni), Duration::from_secs(2))
         .map_err(OmniError::Connect)?;
     let lost = |e: LinkError| OmniError::Configure(e.to_string());
     send(link, &HostMessage::Configure(board_config(current_limit))).map_err(lost)?;

@@ -26,8 +26,8 @@ use protocol::DeviceMessage;
 use sim::{Digitizer, Hand, PenSample, UserProfile, VirtualDevice, VirtualMagPen};
 
 use super::{ServeError, Served};
-use crate::board::VirtualBoard;
 use crate::digitizer::{EVENT_SIZE, InputEvent, report_events, write_events};
+use board::VirtualBoard;
 
 /// The tablet's x and y ranges (device units): 100 per mm over the 200 × 150 mm travel.
 pub const TABLET_RANGE: [i32; 2] = [20_000, 15_000];
@@ -142,7 +142,7 @@ impl ServedMagPen {
         seed: u64,
         tablet: Option<&Path>,
     ) -> Result<Self, ServeError> {
-        let board = mpcc::eval::virtual_board()
+        let board = magpen_lab::eval::virtual_board()
             .map_err(|e| ServeError::Board(format!("stage configuration: {e:?}")))?;
         let tablet = tablet.map(TabletFifo::create).transpose()?;
         Ok(Self {
@@ -222,7 +222,7 @@ impl ServedMagPen {
     }
 
     fn start_stroke(&mut self) -> Participant {
-        let config = mpcc::eval::participant(self.profile, self.participant);
+        let config = magpen_lab::eval::participant(self.profile, self.participant);
         match Hand::new(self.intended.clone(), config) {
             Ok(hand) => {
                 self.board

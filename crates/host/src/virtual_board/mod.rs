@@ -38,13 +38,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use clap::Args;
-use protocol::{
-    DELIMITER, DeviceMessage, MAX_FRAME_LEN, Message, ProtocolVersion, StreamDecoder, encode,
-};
+use protocol::{DELIMITER, DeviceMessage, MAX_FRAME_LEN, Message, ProtocolVersion, StreamDecoder};
 use serialport::{SerialPort, TTYPort};
 use sim::{Pacer, VirtualDevice, VirtualOmni};
 
-use crate::board::VirtualBoard;
+use board::VirtualBoard;
 
 pub mod magpen;
 
@@ -358,7 +356,7 @@ impl Outgoing {
                     }
                     other => other,
                 };
-                if !encode_with_version(&relabelled, version, &mut self.queue) {
+                if !push_with_version(&relabelled, version, &mut self.queue) {
                     self.queue.extend_from_slice(&self.frame);
                 }
             }
@@ -588,134 +586,15 @@ pub fn serve<B: Served>(
     result.map(|()| report)
 }
 
-/// COBS-stuffs `raw` onto `out` (no delimiter).
-fn cobs_encode(raw: &[u8], out: &mut Vec<u8>) {
-    let mut code_at = out.len();
-    out.push(0);
-    let mut code = 1u8;
-    let close = |out: &mut Vec<u8>, code_at: usize, code: u8| {
-        if let Some(c) = out.get_mut(code_at) {
-            *c = code;
-        }
-    };
-    for &b in raw {
-        if b == 0 {
-            close(out, code_at, code);
-            code_at = out.len();
-            out.push(0);
-            code = 1;
-        } else {
-            out.push(b);
-            code += 1;
-            if code == 0xff {
-                close(out, code_at, code);
-                code_at = out.len();
-                out.push(0);
-                code = 1;
-            }
-        }
-    }
-    close(out, code_at, code);
-}
-
-/// Un-stuffs one COBS frame (no delimiter); `None` if it is not valid COBS.
-fn cobs_decode(stuffed: &[u8]) -> Option<Vec<u8>> {
-    let mut out = Vec::with_capacity(stuffed.len());
-    let mut rest = stuffed;
-    while let Some((&code, tail)) = rest.split_first() {
-        let n = usize::from(code).checked_sub(1)?;
-        let block = tail.get(..n)?;
-        out.extend_from_slice(block);
-        rest = tail.get(n..)?;
-        if code < 0xff && !rest.is_empty() {
-            out.push(0);
-        }
-    }
-    Some(out)
-}
-
-/// Appends `message` as one wire frame (delimiter included) as a peer speaking `version`
-/// would write it: that version in the header, the CRC over it. For tests and for serving a
-/// board of another protocol version (`haptics virtual-board --protocol 2.0`). Returns false
-/// (and appends nothing) if the message cannot be encoded.
-pub fn encode_with_version<M: Message>(
-    message: &M,
-    version: ProtocolVersion,
-    out: &mut Vec<u8>,
-) -> bool {
+/// Appends `message` as one wire frame of protocol `version` ([`protocol::encode_with_version`]);
+/// false (nothing appended) if it cannot be encoded.
+fn push_with_version<M: Message>(message: &M, version: ProtocolVersion, out: &mut Vec<u8>) -> bool {
     let mut buf = [0u8; MAX_FRAME_LEN];
-    let Ok(frame) = encode(message, &mut buf) else {
-        return false;
-    };
-    let Some(mut raw) = frame.split_last().and_then(|(_, f)| cobs_decode(f)) else {
-        return false;
-    };
-    let body_len = raw.len().saturating_sub(protocol::CRC_LEN);
-    let Some([major, minor]) = raw.get_mut(..2) else {
-        return false;
-    };
-    *major = version.major;
-    *minor = version.minor;
-    let Some(body) = raw.get(..body_len) else {
-        return false;
-    };
-    let crc = protocol::CRC.checksum(body).to_le_bytes();
-    raw.truncate(body_len);
-    raw.extend_from_slice(&crc);
-    cobs_encode(&raw, out);
-    out.push(DELIMITER);
-    true
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use protocol::{DecodeError, DeviceMessage, Heartbeat, PROTOCOL_VERSION, decode};
-
-    #[test]
-    fn frames_of_another_version_are_read_as_such() {
-        let msg = DeviceMessage::Heartbeat(Heartbeat {
-            seq: 0,
-            uptime_us: 0x0100_0000_0000,
-        });
-        let mut ours = Vec::new();
-        assert!(encode_with_version(&msg, PROTOCOL_VERSION, &mut ours));
-        let mut buf = [0u8; MAX_FRAME_LEN];
-        assert_eq!(
-            ours,
-            encode(&msg, &mut buf).unwrap(),
-            "same bytes as `encode`"
-        );
-        assert_eq!(decode::<DeviceMessage>(&ours), Ok(msg));
-        let theirs = ProtocolVersion { major: 7, minor: 2 };
-        let mut other = Vec::new();
-        assert!(encode_with_version(&msg, theirs, &mut other));
-        assert_eq!(
-            decode::<DeviceMessage>(&other),
-            Err(DecodeError::VersionMismatch {
-                ours: PROTOCOL_VERSION,
-                theirs
-            })
-        );
-        let minor = ProtocolVersion { major: 1, minor: 9 };
-        let mut newer = Vec::new();
-        assert!(encode_with_version(&msg, minor, &mut newer));
-        assert_eq!(decode::<DeviceMessage>(&newer), Ok(msg));
-    }
-
-    #[test]
-    fn cobs_round_trips() {
-        for raw in [
-            vec![],
-            vec![0],
-            vec![1, 0, 2, 0, 0, 3],
-            (1..=255u8).collect::<Vec<_>>(),
-            (0..600).map(|i| (i % 7) as u8).collect(),
-        ] {
-            let mut s = Vec::new();
-            cobs_encode(&raw, &mut s);
-            assert!(!s.contains(&0), "{raw:?}");
-            assert_eq!(cobs_decode(&s).unwrap(), raw);
+    match protocol::encode_with_version(message, version, &mut buf) {
+        Ok(frame) => {
+            out.extend_from_slice(frame);
+            true
         }
+        Err(_) => false,
     }
 }

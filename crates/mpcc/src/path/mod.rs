@@ -251,6 +251,24 @@ impl Path {
         })
     }
 
+    /// A reference as the programs take it from a file: [`Path::load`], and an SVG drawing
+    /// (which has its own origin, y down) centred on the stage ([`STAGE_CENTRE`]); CSV paths are
+    /// already in the MagPen frame and stay where they are.
+    pub fn load_reference(
+        file: &std::path::Path,
+        svg_metres_per_unit: f64,
+    ) -> Result<Path, PathError> {
+        let p = Self::load(file, svg_metres_per_unit)?;
+        let is_svg = file
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("svg"));
+        if is_svg {
+            let (lo, hi) = p.bounding_box();
+            return Ok(p.transformed(0.0, 1.0, STAGE_CENTRE - (lo + hi) * 0.5));
+        }
+        Ok(p)
+    }
+
     /// A path from a `.csv` or `.svg` file (extension, case-insensitive); SVG user units are
     /// `svg_metres_per_unit` metres (e.g. 0.001 for a millimetre drawing, 0.0254/96 for CSS
     /// px). Files over [`MAX_FILE_BYTES`] are refused.

@@ -27,7 +27,7 @@ use std::time::{Duration, Instant};
 
 use serialport::{ClearBuffer, SerialPort, SerialPortType, TTYPort};
 
-use crate::board::{Link, LinkError};
+use crate::link::{Link, LinkError};
 
 /// How often [`SerialLink::reopen`] tries again.
 pub const REOPEN_EVERY: Duration = Duration::from_millis(200);
@@ -308,7 +308,7 @@ impl Link for SerialLink {
             Ok(()) => Ok(()),
             Err(e) if e.kind() == std::io::ErrorKind::TimedOut => Err(self.lose(format!(
                 "it stopped reading: a write blocked for {}",
-                crate::connect::seconds(WRITE_TIMEOUT)
+                crate::handshake::seconds(WRITE_TIMEOUT)
             ))),
             Err(e) => Err(self.lose(e.to_string())),
         }

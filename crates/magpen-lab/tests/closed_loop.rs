@@ -1,7 +1,8 @@
 //! Whole strokes on the virtual MagPen (firmware stage loop over the protocol, simulated hand
 //! and digitizer): the guidance waits for a pausing user, and no controller exceeds a limit.
 
-use mpcc::eval::{self, ControllerKind, EvalSetup};
+use magpen_lab::eval::{self, EvalSetup};
+use mpcc::controller::ControllerKind;
 use mpcc::path::{Path, Shape};
 use sim::UserProfile;
 

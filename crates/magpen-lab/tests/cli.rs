@@ -80,7 +80,7 @@ fn an_svg_reference_is_accepted_and_centred_on_the_stage() {
 }
 
 #[test]
-fn bad_arguments_are_refused_with_a_reason() {
+fn bad_arguments_are_usage_errors_with_a_reason() {
     let cases: [(&[&str], &str); 6] = [
         (&["--shape", "blob"], "unknown shape"),
         (
@@ -88,9 +88,9 @@ fn bad_arguments_are_refused_with_a_reason() {
             "unknown controller",
         ),
         (&["--shape", "circle", "--user", "sleepy"], "sleepy"),
-        (&["--shape", "circle", "--seed", "-1"], "--seed"),
-        (&["--path", "/definitely/not/here.csv"], "cannot read"),
-        (&[], "a reference is needed"),
+        (&["--shape", "circle", "--seed=-1"], "--seed"),
+        (&["--shape", "circle", "--svg-scale", "0"], "positive"),
+        (&[], "--path"),
     ];
     for (args, expected) in cases {
         let out = eval().args(args).output().unwrap();
@@ -98,17 +98,61 @@ fn bad_arguments_are_refused_with_a_reason() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(expected), "{args:?}: {err}");
     }
+}
+
+#[test]
+fn unreadable_references_are_runtime_failures_naming_the_problem() {
+    let out = eval()
+        .args(["--path", "/definitely/not/here.csv"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("cannot read"), "{err}");
     // A CSV with a bad number names its line.
     let dir = std::env::temp_dir().join(format!("magpen-eval-csv-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let csv = dir.join("bad.csv");
     std::fs::write(&csv, "x,y\n0.05,0.05\n0.06,zz\n").unwrap();
     let out = eval().arg("--path").arg(&csv).output().unwrap();
-    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(out.status.code(), Some(1));
     assert!(
         String::from_utf8_lossy(&out.stderr).contains("line 3"),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn help_is_on_stdout_and_runs_nothing() {
+    for bin in [
+        env!("CARGO_BIN_EXE_magpen-eval"),
+        env!("CARGO_BIN_EXE_magpen-experiments"),
+    ] {
+        let dir = std::env::temp_dir().join(format!("magpen-help-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let out = Command::new(bin)
+            .arg("--help")
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(0), "{bin}");
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(text.contains("Usage:"), "{bin}: {text}");
+        assert!(out.stderr.is_empty(), "{bin}");
+        // `magpen-experiments --help` once made a directory named `--help` and ran.
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0, "{bin}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
+
+#[test]
+fn too_few_participants_is_a_usage_error() {
+    let out = Command::new(env!("CARGO_BIN_EXE_magpen-experiments"))
+        .args(["/tmp/never-made-by-this-test", "--participants", "1"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(!std::path::Path::new("/tmp/never-made-by-this-test").exists());
 }

@@ -10,13 +10,31 @@
 //! Writes `experiment1.md`, `experiment2.md`, `matrix.md`, `results.json` and PNG figures.
 
 use std::fmt::Write as _;
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-use mpcc::eval::{self, ControllerKind, EvalMetrics, EvalSetup};
+use clap::Parser;
+use magpen_lab::LabError;
+use magpen_lab::error::exit;
+use magpen_lab::eval::{self, EvalMetrics, EvalSetup};
+use magpen_lab::plot::{Chart, PALETTE, Series};
+use mpcc::controller::ControllerKind;
 use mpcc::path::{Path, Shape};
-use mpcc::plot::{Chart, PALETTE, Series};
 use serde_json::json;
 use sim::UserProfile;
+
+/// The thesis's MagPen experiments in silico, with simulated participants (one seed each) on
+/// the virtual MagPen: writes experiment1.md, experiment2.md, matrix.md, results.json and PNG
+/// figures into OUT_DIR.
+#[derive(Parser, Debug)]
+#[command(name = "magpen-experiments", version)]
+struct Args {
+    /// Where the tables and figures go (created if missing).
+    out_dir: PathBuf,
+    /// Simulated participants per condition (seeds 1..=N).
+    #[arg(long, default_value_t = 12, value_parser = clap::value_parser!(u64).range(2..))]
+    participants: u64,
+}
 
 #[derive(Clone, Copy)]
 struct Job {
@@ -27,11 +45,12 @@ struct Job {
 }
 
 /// Runs the jobs on two threads (the machine's cores); results in job order.
-fn run_all(jobs: &[Job]) -> Result<Vec<EvalMetrics>, String> {
+fn run_all(jobs: &[Job]) -> Result<Vec<EvalMetrics>, LabError> {
     let threads = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
         .min(4);
-    let mut out: Vec<Option<Result<EvalMetrics, String>>> = vec![None; jobs.len()];
+    let mut out: Vec<Option<Result<EvalMetrics, LabError>>> =
+        std::iter::repeat_with(|| None).take(jobs.len()).collect();
     std::thread::scope(|s| {
         let chunks: Vec<_> = out
             .chunks_mut(jobs.len().div_ceil(threads).max(1))
@@ -46,21 +65,31 @@ fn run_all(jobs: &[Job]) -> Result<Vec<EvalMetrics>, String> {
                     let mut setup =
                         EvalSetup::new(Path::shape(job.shape), job.controller, job.user, job.seed);
                     setup.keep_trace = false;
-                    *slot = Some(eval::run(&setup).map(|r| r.metrics).map_err(|e| {
-                        format!(
-                            "{} / {} / {} / {}: {e}",
-                            job.shape.name(),
-                            job.controller.name(),
-                            job.user.name(),
-                            job.seed
-                        )
+                    *slot = Some(eval::run(&setup).map(|r| r.metrics).map_err(|source| {
+                        LabError::Run {
+                            what: format!(
+                                "{} / {} / {} / {}",
+                                job.shape.name(),
+                                job.controller.name(),
+                                job.user.name(),
+                                job.seed
+                            ),
+                            source,
+                        }
                     }));
                 }
             });
         }
     });
     out.into_iter()
-        .map(|r| r.unwrap_or_else(|| Err("job not run".into())))
+        .map(|r| {
+            r.unwrap_or_else(|| {
+                Err(LabError::Run {
+                    what: "a job".into(),
+                    source: eval::EvalError::Device("its thread ended before running it"),
+                })
+            })
+        })
         .collect()
 }
 
@@ -84,32 +113,18 @@ fn metrics_json(job: &Job, m: &EvalMetrics) -> serde_json::Value {
 }
 
 fn main() -> ExitCode {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let Some(out) = args.first().map(std::path::PathBuf::from) else {
-        eprintln!("usage: magpen-experiments OUT_DIR [--participants N]");
-        return ExitCode::from(2);
-    };
-    let participants = match args.iter().position(|a| a == "--participants") {
-        Some(i) => match args.get(i + 1).and_then(|v| v.parse::<u64>().ok()) {
-            Some(n) if n >= 2 => n,
-            _ => {
-                eprintln!("magpen-experiments: --participants needs an integer ≥ 2");
-                return ExitCode::from(2);
-            }
-        },
-        None => 12,
-    };
-    match run(&out, participants) {
+    let args = Args::parse();
+    match run(&args.out_dir, args.participants) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("magpen-experiments: {e}");
-            ExitCode::FAILURE
+            ExitCode::from(exit::FAILURE)
         }
     }
 }
 
-fn run(out: &std::path::Path, participants: u64) -> Result<(), String> {
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+fn run(out: &std::path::Path, participants: u64) -> Result<(), LabError> {
+    std::fs::create_dir_all(out).map_err(LabError::write(out))?;
     let seeds: Vec<u64> = (1..=participants).collect();
     let mut all_json = Vec::new();
 
@@ -165,7 +180,8 @@ fn run(out: &std::path::Path, participants: u64) -> Result<(), String> {
             w / wo
         );
     }
-    std::fs::write(out.join("experiment1.md"), md).map_err(|e| e.to_string())?;
+    std::fs::write(out.join("experiment1.md"), md)
+        .map_err(LabError::write(out.join("experiment1.md")))?;
     all_json.extend(jobs.iter().zip(&results).map(|(j, m)| metrics_json(j, m)));
 
     // Experiment 2.
@@ -222,7 +238,8 @@ fn run(out: &std::path::Path, participants: u64) -> Result<(), String> {
             t.0, t.1, t.2
         );
     }
-    std::fs::write(out.join("experiment2.md"), md).map_err(|e| e.to_string())?;
+    std::fs::write(out.join("experiment2.md"), md)
+        .map_err(LabError::write(out.join("experiment2.md")))?;
     all_json.extend(jobs.iter().zip(&results).map(|(j, m)| metrics_json(j, m)));
 
     // The figure: d(pen, s(θ)) over time for a typical participant (the one whose speed is
@@ -241,7 +258,10 @@ fn run(out: &std::path::Path, participants: u64) -> Result<(), String> {
     let mut series = Vec::new();
     for (k, c) in controllers.iter().enumerate() {
         let setup = EvalSetup::new(Path::shape(Shape::Dog), *c, UserProfile::Steady, typical);
-        let r = eval::run(&setup).map_err(|e| e.to_string())?;
+        let r = eval::run(&setup).map_err(|source| LabError::Run {
+            what: format!("dog / {} / steady / {typical}", c.name()),
+            source,
+        })?;
         series.push(Series {
             label: c.name().into(),
             color: PALETTE[k],
@@ -257,7 +277,9 @@ fn run(out: &std::path::Path, participants: u64) -> Result<(), String> {
             c.name()
         ))
         .write_png(&out.join(format!("experiment2_dog_{}.png", c.name())))
-        .map_err(|e| e.to_string())?;
+        .map_err(LabError::write(
+            out.join(format!("experiment2_dog_{}.png", c.name())),
+        ))?;
     }
     Chart {
         title: format!("d(pen, s(theta)), dog, participant {typical} ({speed_mm:.0} mm/s)"),
@@ -268,7 +290,9 @@ fn run(out: &std::path::Path, participants: u64) -> Result<(), String> {
         size: (1000, 500),
     }
     .write_png(&out.join("experiment2_setpoint_distance.png"))
-    .map_err(|e| e.to_string())?;
+    .map_err(LabError::write(
+        out.join("experiment2_setpoint_distance.png"),
+    ))?;
 
     // Every controller on every shape and user profile.
     let mut jobs = Vec::new();
@@ -341,14 +365,14 @@ fn run(out: &std::path::Path, participants: u64) -> Result<(), String> {
             let _ = writeln!(md, "- {n}");
         }
     }
-    std::fs::write(out.join("matrix.md"), md).map_err(|e| e.to_string())?;
+    std::fs::write(out.join("matrix.md"), md).map_err(LabError::write(out.join("matrix.md")))?;
     all_json.extend(jobs.iter().zip(&results).map(|(j, m)| metrics_json(j, m)));
 
     let doc = json!({ "participants": participants, "runs": all_json });
     std::fs::write(
         out.join("results.json"),
-        serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())? + "\n",
+        serde_json::to_string_pretty(&doc)? + "\n",
     )
-    .map_err(|e| e.to_string())?;
+    .map_err(LabError::write(out.join("results.json")))?;
     Ok(())
 }

@@ -7,125 +7,16 @@
 //! reads the latest stage frame, asks the controller for a command and sends it as a
 //! `SetStage` set-point. Ground truth (true pen, magnet) is sampled each period for the metrics.
 
-use std::fmt;
-use std::str::FromStr;
-
+use board::{StageSession, SteppedLink};
+use mpcc::controller::{ControllerKind, Observation, ProgressWindow, track_progress};
+use mpcc::kalman::{PenFilter, PenFilterConfig};
+use mpcc::metrics;
+use mpcc::model::{MpccConfig, within_travel};
+use mpcc::path::Path;
 use nalgebra::Vector2;
 use sim::{Digitizer, Hand, HandConfig, UserProfile, VirtualMagPen};
 
-use crate::controller::{
-    Controller, NoGuidance, Observation, OpenLoop, OptimalController, Pd, ProgressWindow,
-    track_progress,
-};
-use crate::kalman::{PenFilter, PenFilterConfig};
-use crate::metrics;
-use crate::model::{MpccConfig, Progress};
-use crate::path::Path;
 use crate::plot::{Chart, PALETTE, Series};
-use crate::session::StageLink;
-
-/// The controllers `magpen-eval` compares.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum ControllerKind {
-    /// Ours: MPCC with a time-free reference.
-    Mpcc,
-    /// Time-dependent MPC tracking `s(v·t)`.
-    Mpc,
-    /// dePENd*: the magnet follows `s(v·t)` open loop.
-    OpenLoop,
-    /// PD on the deviation from the path (Kianzad-style).
-    Pd,
-    /// No guidance (electromagnet off).
-    None,
-}
-
-impl ControllerKind {
-    /// All controllers, in table order.
-    pub const ALL: [ControllerKind; 5] = [
-        ControllerKind::OpenLoop,
-        ControllerKind::Mpc,
-        ControllerKind::Mpcc,
-        ControllerKind::Pd,
-        ControllerKind::None,
-    ];
-
-    /// The command-line name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Mpcc => "mpcc",
-            Self::Mpc => "mpc",
-            Self::OpenLoop => "open-loop",
-            Self::Pd => "pd",
-            Self::None => "none",
-        }
-    }
-}
-
-/// An unknown controller name.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct UnknownController(pub String);
-
-impl fmt::Display for UnknownController {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(
-            f,
-            "unknown controller `{}` (expected one of: mpcc, mpc, open-loop, pd, none)",
-            self.0
-        )
-    }
-}
-
-impl std::error::Error for UnknownController {}
-
-impl FromStr for ControllerKind {
-    type Err = UnknownController;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Self::ALL
-            .into_iter()
-            .find(|c| c.name() == s)
-            .ok_or_else(|| UnknownController(s.to_owned()))
-    }
-}
-
-impl ControllerKind {
-    /// Builds the controller: the MPCC problem `config` (also the force model and limits of
-    /// the baselines), `reference_speed` (m/s) for the timed ones, and the plan stage whose
-    /// position is sent as the set-point.
-    pub fn build(
-        self,
-        config: MpccConfig,
-        reference_speed: f64,
-        command_stage: usize,
-    ) -> Result<Box<dyn Controller>, crate::solver::SolveError> {
-        let limits = config.limits;
-        Ok(match self {
-            Self::Mpcc | Self::Mpc => {
-                let mut c = config;
-                if self == Self::Mpc {
-                    c.progress = Progress::Timed {
-                        speed: reference_speed,
-                    };
-                }
-                Box::new(OptimalController::new(c, command_stage)?)
-            }
-            Self::OpenLoop => Box::new(OpenLoop {
-                speed: reference_speed,
-                limits,
-            }),
-            Self::Pd => Box::new(Pd::new(config)),
-            Self::None => Box::new(NoGuidance { limits }),
-        })
-    }
-}
-
-/// Whether `path` lies within the stage travel of `limits`.
-pub fn within_travel(path: &Path, limits: &crate::model::Limits) -> bool {
-    let (lo, hi) = path.bounding_box();
-    lo.x >= limits.position_min[0]
-        && lo.y >= limits.position_min[1]
-        && hi.x <= limits.position_max[0]
-        && hi.y <= limits.position_max[1]
-}
 
 /// One evaluation run.
 #[derive(Clone, Debug)]
@@ -152,7 +43,7 @@ pub struct EvalSetup {
 /// different speeds; the timed controllers run at the median, as the thesis tuned them "to
 /// work well at regular drawing speeds"), a relaxed grip of [`HAND_STIFFNESS`] and a
 /// sideways wander of [`HAND_WANDER`] (see the crate README for how these were chosen).
-pub const USER_SPEED_MEDIAN: f64 = 0.03;
+pub const USER_SPEED_MEDIAN: f64 = mpcc::controller::REGULAR_DRAWING_SPEED;
 /// Log-normal σ of the participants' nominal speeds; speeds are kept within 0.5–2× the median.
 pub const USER_SPEED_SPREAD: f64 = 0.25;
 /// Grip stiffness of the simulated hand (N/m).
@@ -205,10 +96,7 @@ impl EvalSetup {
             reference_speed: USER_SPEED_MEDIAN,
             hand,
             mpcc: MpccConfig::default(),
-            command_stage: std::env::var("CS")
-                .ok()
-                .and_then(|v| v.parse().ok())
-                .unwrap_or(1),
+            command_stage: 1,
             keep_trace: true,
         }
     }
@@ -313,30 +201,24 @@ impl EvalResult {
 }
 
 /// Why a run could not be made.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum EvalError {
     /// The simulated user could not be built.
+    #[error("simulated user: {0}")]
     Hand(sim::pen::HandError),
     /// The controller could not be built.
-    Controller(String),
+    #[error("controller: {0}")]
+    Controller(#[from] mpcc::solver::SolveError),
     /// The virtual device did not home or reach the start in time.
+    #[error("virtual MagPen: {0}")]
     Device(&'static str),
+    /// The board session ended (a fault other than a watchdog trip).
+    #[error("virtual MagPen: {0}")]
+    Session(#[from] board::StageSessionError),
     /// The path lies outside the stage travel.
+    #[error("the path leaves the stage travel")]
     OutsideTravel,
 }
-
-impl fmt::Display for EvalError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Self::Hand(e) => write!(f, "simulated user: {e}"),
-            Self::Controller(e) => write!(f, "controller: {e}"),
-            Self::Device(e) => write!(f, "virtual MagPen: {e}"),
-            Self::OutsideTravel => f.write_str("the path leaves the stage travel"),
-        }
-    }
-}
-
-impl std::error::Error for EvalError {}
 
 /// Runs one stroke.
 pub fn run(setup: &EvalSetup) -> Result<EvalResult, EvalError> {
@@ -348,25 +230,26 @@ pub fn run(setup: &EvalSetup) -> Result<EvalResult, EvalError> {
     }
     let mut controller = setup
         .controller
-        .build(cfg, setup.reference_speed, setup.command_stage)
-        .map_err(|e| EvalError::Controller(e.to_string()))?;
+        .build(cfg, setup.reference_speed, setup.command_stage)?;
 
     let device = virtual_board().map_err(|_| EvalError::Device("stage configuration refused"))?;
-    let mut link = StageLink::new(device);
+    let mut session = StageSession::new(SteppedLink::manual(device));
     let period_us = (cfg.dt * 1e6).round() as u64;
-    let mut wait = |d: &mut VirtualMagPen| d.advance(period_us);
+    let mut wait = |link: &mut SteppedLink<VirtualMagPen>| link.advance(period_us);
     // 20 s of device time for each: homing (the firmware homes after the handshake), then the
     // magnet parked, switched off, under the start of the path.
-    link.connect(&mut wait, 2_000)
+    session
+        .connect(&mut wait, 2_000)
         .map_err(|_| EvalError::Device("did not home within 20 s"))?;
     let start = path.start();
-    link.park(start, &mut wait, 2_000)
+    session
+        .park(start, &mut wait, 2_000)
         .map_err(|_| EvalError::Device("did not reach the start of the path within 20 s"))?;
 
     let reference = path.resample(5e-4);
     let intended: Vec<[f64; 2]> = reference.iter().map(|p| [p.x, p.y]).collect();
     let hand = Hand::new(intended, setup.hand).map_err(EvalError::Hand)?;
-    let device = link.transport_mut();
+    let device = session.link_mut().device_mut();
     device.attach_hand(hand, Digitizer::sensel_morph(setup.hand.seed ^ 0xD161));
     let t0_us = device.now_us();
     let mut filter = PenFilter::new(PenFilterConfig::default());
@@ -387,16 +270,16 @@ pub fn run(setup: &EvalSetup) -> Result<EvalResult, EvalError> {
     let limit_s = 3.0 * nominal + 10.0;
     let mut settle = 0u32;
     loop {
-        link.transport_mut().advance(period_us);
-        link.poll();
+        session.link_mut().advance(period_us);
+        session.poll().map_err(EvalError::Session)?;
         samples.clear();
-        link.transport_mut().pen_samples(&mut samples);
+        session.link_mut().device_mut().pen_samples(&mut samples);
         for s in &samples {
             let t = (s.time_us.saturating_sub(t0_us)) as f64 * 1e-6;
             filter.update(t, Vector2::new(s.position_m[0], s.position_m[1]));
         }
-        let time = (link.transport_mut().now_us() - t0_us) as f64 * 1e-6;
-        let (stage_p, stage_v) = link
+        let time = (session.link().device().now_us() - t0_us) as f64 * 1e-6;
+        let (stage_p, stage_v) = session
             .stage()
             .map_or((start, Vector2::zeros()), |s| (s.position, s.velocity));
         let obs = Observation {
@@ -419,7 +302,9 @@ pub fn run(setup: &EvalSetup) -> Result<EvalResult, EvalError> {
                 .max(0.0);
             max_ratio = max_ratio.max(1.0 + outside / span);
         }
-        link.command(&command);
+        session
+            .command(command.position, command.velocity, command.intensity)
+            .map_err(|e| EvalError::Session(e.into()))?;
         steps += 1;
         if info.failed {
             failures += 1;
@@ -428,7 +313,7 @@ pub fn run(setup: &EvalSetup) -> Result<EvalResult, EvalError> {
             solve_times.push(t);
         }
         // Ground truth for the metrics.
-        let truth = link.transport_mut().truth();
+        let truth = session.link_mut().device_mut().truth();
         let Some(pen) = truth.pen else {
             return Err(EvalError::Device("the pen vanished"));
         };
@@ -468,7 +353,7 @@ pub fn run(setup: &EvalSetup) -> Result<EvalResult, EvalError> {
             break;
         }
     }
-    let duration_s = (link.transport_mut().now_us() - t0_us) as f64 * 1e-6;
+    let duration_s = (session.link().device().now_us() - t0_us) as f64 * 1e-6;
     let stroke = metrics::resample_polyline(&drawn, 5e-4);
     let pen_path = metrics::mean_distance(&stroke, &reference);
     let ms = |p: f64| -> Option<f64> {

@@ -21,7 +21,7 @@ use protocol::{
     ProtocolVersion, SoftwareVersion, StreamDecoder, accept_hello, encode,
 };
 
-use crate::board::{Link, LinkError};
+use crate::link::{Link, LinkError};
 
 /// How often the host hello is resent while no answer came.
 pub const RESEND_EVERY: Duration = Duration::from_millis(250);
@@ -57,8 +57,8 @@ pub enum ConnectError {
     Link(LinkError),
 }
 
-/// `2 s`, `0.5 s`: a duration as people write it.
-pub(crate) fn seconds(d: Duration) -> String {
+/// `2 s`, `0.5 s`: a duration as people write it (for messages).
+pub fn seconds(d: Duration) -> String {
     let s = d.as_secs_f64();
     if (s - s.round()).abs() < 1e-9 {
         format!("{s:.0} s")
@@ -263,8 +263,7 @@ pub fn connect(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::board::SimLink;
-    use crate::virtual_board::encode_with_version;
+    use crate::virtual_link::SimLink;
     use protocol::Heartbeat;
     use sim::{OmniSimConfig, VirtualOmni};
 
@@ -367,9 +366,10 @@ mod tests {
     fn another_major_version_is_named_with_the_fix() {
         let theirs = ProtocolVersion { major: 2, minor: 3 };
         let mut link = FakeLink::new(move |_| {
-            let mut out = Vec::new();
-            encode_with_version(&board_hello(theirs, DeviceKind::Omni), theirs, &mut out);
-            out
+            let mut buf = [0u8; MAX_FRAME_LEN];
+            protocol::encode_with_version(&board_hello(theirs, DeviceKind::Omni), theirs, &mut buf)
+                .unwrap()
+                .to_vec()
         });
         let e = handshake(&mut link, None, Duration::from_secs(2)).unwrap_err();
         match &e {
