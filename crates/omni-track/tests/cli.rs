@@ -1,4 +1,5 @@
-//! `omni-track retrack` end to end on files: the formats, malformed rows, bad files.
+//! `omni-track retrack` end to end on files: the formats, malformed rows, bad files; the
+//! command line's help and exit codes.
 
 mod common;
 
@@ -286,5 +287,47 @@ fn bad_files_are_clear_errors() {
         .output()
         .unwrap();
     assert_eq!(missing.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&missing.stderr).contains("/nonexistent/d.json"));
+    let stderr = String::from_utf8_lossy(&missing.stderr);
+    assert!(
+        stderr.contains("cannot read /nonexistent/d.json"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn help_is_on_stdout_and_usage_errors_exit_2() {
+    let bin = env!("CARGO_BIN_EXE_omni-track");
+    for args in [
+        &["--help"][..],
+        &["retrack", "--help"],
+        &["help", "retrack"],
+    ] {
+        let out = Command::new(bin).args(args).output().unwrap();
+        assert_eq!(out.status.code(), Some(0), "{args:?}");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(stdout.contains("Usage: omni-track"), "{args:?}: {stdout}");
+        assert!(out.stderr.is_empty(), "{args:?}");
+    }
+    let help = Command::new(bin).arg("--help").output().unwrap();
+    assert!(String::from_utf8_lossy(&help.stdout).contains("retrack"));
+    let retrack = Command::new(bin)
+        .args(["retrack", "--help"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&retrack.stdout);
+    for flag in ["--device", "--frames", "--out", "--filtered", "--summary"] {
+        assert!(text.contains(flag), "{flag} undocumented: {text}");
+    }
+    for args in [
+        &[][..],
+        &["fly"],
+        &["retrack", "--bogus", "x"],
+        &["retrack", "--device"],
+        &["retrack", "--device", "d", "--frames", "f"],
+    ] {
+        let out = Command::new(bin).args(args).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(out.stdout.is_empty(), "{args:?}");
+        assert!(!out.stderr.is_empty(), "{args:?}");
+    }
 }

@@ -5,72 +5,126 @@
 //!                    [--filtered] [--summary SUMMARY.json]
 //! ```
 //!
-//! Malformed rows are reported on stderr with their line number and skipped. Exit codes: 0 done
-//! (possibly with skipped rows), 1 a file could not be used, 2 bad command line.
+//! Malformed rows are reported on stderr with their line number and skipped. Exit codes (the
+//! workspace's): 0 done (possibly with skipped rows), 1 a file could not be read, parsed or
+//! written ([`Error`]), 2 bad command line (clap's usage error).
 
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
-use omni_track::io::{FramesReader, POSES_HEADER, parse_device, pose_line};
+use clap::{Args, Parser, Subcommand};
+use omni_track::io::{FileError, FramesReader, POSES_HEADER, parse_device, pose_line};
 use omni_track::{Status, Tracker, TrackerConfig};
 
-const USAGE: &str = "usage: omni-track retrack --device DEVICE.json --frames FRAMES.csv --out POSES.csv [--filtered] [--summary SUMMARY.json]";
-
-#[derive(Debug)]
-struct Args {
-    device: PathBuf,
-    frames: PathBuf,
-    out: PathBuf,
-    summary: Option<PathBuf>,
-    filtered: bool,
+#[derive(Debug, Parser)]
+#[command(
+    name = "omni-track",
+    version,
+    // A flag given twice: the last one counts (as the hand-written parser did).
+    args_override_self = true,
+    about = "Tracks Omni's magnetic tool from magnetometer recordings",
+    long_about = "Tracks Omni's magnetic tool from magnetometer recordings.\n\n\
+                  Exit codes: 0 done (malformed rows are reported and skipped), 1 a file could \
+                  not be read, parsed or written, 2 bad command line."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
 }
 
-fn parse_args(mut args: impl Iterator<Item = String>) -> Result<Args, String> {
-    match args.next().as_deref() {
-        Some("retrack") => {}
-        Some("-h" | "--help") | None => return Err(USAGE.into()),
-        Some(other) => return Err(format!("unknown command `{other}`\n{USAGE}")),
-    }
-    let (mut device, mut frames, mut out, mut summary, mut filtered) =
-        (None, None, None, None, false);
-    while let Some(flag) = args.next() {
-        let mut value = |name: &str| {
-            args.next()
-                .map(PathBuf::from)
-                .ok_or_else(|| format!("{name} needs a path"))
-        };
-        match flag.as_str() {
-            "--device" => device = Some(value("--device")?),
-            "--frames" => frames = Some(value("--frames")?),
-            "--out" => out = Some(value("--out")?),
-            "--summary" => summary = Some(value("--summary")?),
-            "--filtered" => filtered = true,
-            "-h" | "--help" => return Err(USAGE.into()),
-            other => return Err(format!("unknown argument `{other}`\n{USAGE}")),
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Re-tracks a recording offline: FRAMES.csv (and the device's DEVICE.json) → POSES.csv.
+    ///
+    /// One POSES.csv row per usable frame (`t,px,py,pz,ux,uy,uz,chi2,status`; a lost frame has
+    /// no pose). Malformed rows are reported on stderr as `FRAMES.csv:line N: …` and skipped; a
+    /// one-line summary (frame counts, iterations, µs per frame) ends on stderr. The formats
+    /// are documented in the crate's `io` module.
+    Retrack(RetrackArgs),
+}
+
+#[derive(Debug, Args)]
+struct RetrackArgs {
+    /// The device description: sensors, coil field maps, background, tool moment.
+    #[arg(long, value_name = "DEVICE.json")]
+    device: PathBuf,
+    /// The recording: a `t,b0x,b0y,b0z,…[,ix,iy,iz]` header, one frame per row (T, A).
+    #[arg(long, value_name = "FRAMES.csv")]
+    frames: PathBuf,
+    /// Where the poses are written (replaced if it exists).
+    #[arg(long, value_name = "POSES.csv")]
+    out: PathBuf,
+    /// Writes the Kalman-filtered position instead of each frame's solve.
+    #[arg(long)]
+    filtered: bool,
+    /// Also writes frame counts, mean iterations and µs per frame as JSON.
+    #[arg(long, value_name = "SUMMARY.json")]
+    summary: Option<PathBuf>,
+}
+
+/// Why `omni-track` stopped (exit code 1). Each message names the file.
+#[derive(Debug, thiserror::Error)]
+enum Error {
+    /// A file could not be opened or read.
+    #[error("cannot read {}: {source}", path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// What the system said.
+        source: std::io::Error,
+    },
+    /// A file could not be created or written.
+    #[error("cannot write {}: {source}", path.display())]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// What the system said.
+        source: std::io::Error,
+    },
+    /// DEVICE.json or FRAMES.csv is malformed, or the two do not fit together.
+    #[error("{}: {source}", path.display())]
+    Malformed {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        source: FileError,
+    },
+}
+
+impl Error {
+    fn read(path: &Path) -> impl FnOnce(std::io::Error) -> Self + '_ {
+        |source| Self::Read {
+            path: path.to_path_buf(),
+            source,
         }
     }
-    let missing = |name: &str| format!("missing {name}\n{USAGE}");
-    Ok(Args {
-        device: device.ok_or_else(|| missing("--device"))?,
-        frames: frames.ok_or_else(|| missing("--frames"))?,
-        out: out.ok_or_else(|| missing("--out"))?,
-        summary,
-        filtered,
-    })
+
+    fn write(path: &Path) -> impl Fn(std::io::Error) -> Self + '_ {
+        |source| Self::Write {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+
+    fn malformed(path: &Path) -> impl FnOnce(FileError) -> Self + '_ {
+        |source| Self::Malformed {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
 }
 
 fn main() -> ExitCode {
-    let args = match parse_args(std::env::args().skip(1)) {
-        Ok(a) => a,
-        Err(e) => {
-            eprintln!("{e}");
-            return ExitCode::from(2);
-        }
+    // A usage error exits with 2 (clap's default); `--help` and `--version` print to stdout
+    // and exit 0.
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Retrack(args) => retrack(args),
     };
-    match retrack(&args) {
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("omni-track: {e}");
@@ -79,28 +133,22 @@ fn main() -> ExitCode {
     }
 }
 
-fn retrack(args: &Args) -> Result<(), String> {
-    let show = |p: &PathBuf| p.display().to_string();
-    let text = std::fs::read_to_string(&args.device)
-        .map_err(|e| format!("{}: {e}", show(&args.device)))?;
-    let device = parse_device(&text).map_err(|e| format!("{}: {e}", show(&args.device)))?;
-    let input = File::open(&args.frames).map_err(|e| format!("{}: {e}", show(&args.frames)))?;
-    let reader = FramesReader::new(BufReader::new(input))
-        .map_err(|e| format!("{}: {e}", show(&args.frames)))?;
+fn retrack(args: &RetrackArgs) -> Result<(), Error> {
+    let text = std::fs::read_to_string(&args.device).map_err(Error::read(&args.device))?;
+    let device = parse_device(&text).map_err(Error::malformed(&args.device))?;
+    let input = File::open(&args.frames).map_err(Error::read(&args.frames))?;
+    let reader =
+        FramesReader::new(BufReader::new(input)).map_err(Error::malformed(&args.frames))?;
     if reader.sensors() != device.len() {
-        return Err(format!(
-            "{}: {}",
-            show(&args.frames),
-            omni_track::io::FileError::SensorCount {
-                device: device.len(),
-                frames: reader.sensors()
-            }
-        ));
+        return Err(Error::malformed(&args.frames)(FileError::SensorCount {
+            device: device.len(),
+            frames: reader.sensors(),
+        }));
     }
-    let output = File::create(&args.out).map_err(|e| format!("{}: {e}", show(&args.out)))?;
+    let output = File::create(&args.out).map_err(Error::write(&args.out))?;
     let mut out = BufWriter::new(output);
-    let write_err = |e: std::io::Error| format!("{}: {e}", show(&args.out));
-    writeln!(out, "{POSES_HEADER}").map_err(write_err)?;
+    let write_err = Error::write(&args.out);
+    writeln!(out, "{POSES_HEADER}").map_err(&write_err)?;
 
     let overflow = vec![[false; 3]; device.len()];
     let mut tracker = Tracker::new(device, TrackerConfig::default());
@@ -112,7 +160,7 @@ fn retrack(args: &Args) -> Result<(), String> {
             Ok(r) => r,
             Err(e) => {
                 malformed += 1;
-                eprintln!("{}:{e}", show(&args.frames));
+                eprintln!("{}:{e}", args.frames.display());
                 continue;
             }
         };
@@ -127,9 +175,9 @@ fn retrack(args: &Args) -> Result<(), String> {
             Status::Lost => 2,
             Status::Coasting => 3,
         }] += 1;
-        writeln!(out, "{}", pose_line(&est, args.filtered)).map_err(write_err)?;
+        writeln!(out, "{}", pose_line(&est, args.filtered)).map_err(&write_err)?;
     }
-    out.flush().map_err(write_err)?;
+    out.flush().map_err(&write_err)?;
 
     let per_frame_us = if frames > 0 {
         1e6 * solve_seconds / frames as f64
@@ -152,7 +200,7 @@ fn retrack(args: &Args) -> Result<(), String> {
              \"lost\": {}, \"mean_iterations\": {mean_iterations}, \"us_per_frame\": {per_frame_us}}}\n",
             counts[0], counts[1], counts[3], counts[2]
         );
-        std::fs::write(path, json).map_err(|e| format!("{}: {e}", show(path)))?;
+        std::fs::write(path, json).map_err(Error::write(path))?;
     }
     Ok(())
 }
@@ -160,9 +208,18 @@ fn retrack(args: &Args) -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use clap::CommandFactory;
+    use clap::error::ErrorKind;
 
-    fn args(s: &str) -> Result<Args, String> {
-        parse_args(s.split_whitespace().map(String::from))
+    fn args(s: &str) -> Result<RetrackArgs, clap::Error> {
+        let cli = Cli::try_parse_from(std::iter::once("omni-track").chain(s.split_whitespace()))?;
+        let Command::Retrack(args) = cli.command;
+        Ok(args)
+    }
+
+    #[test]
+    fn the_command_line_is_consistent() {
+        Cli::command().debug_assert();
     }
 
     #[test]
@@ -170,21 +227,45 @@ mod tests {
         let a = args("retrack --device d.json --frames f.csv --out p.csv --filtered").unwrap();
         assert_eq!(a.device, PathBuf::from("d.json"));
         assert!(a.filtered && a.summary.is_none());
-        assert!(
-            args("retrack --device d.json --frames f.csv")
-                .unwrap_err()
-                .contains("missing --out")
+        let a =
+            args("retrack --summary s.json --out p.csv --frames f.csv --device d.json").unwrap();
+        assert_eq!(a.summary, Some(PathBuf::from("s.json")));
+        assert!(!a.filtered);
+        let a = args("retrack --device a --frames f --out p --device b").unwrap();
+        assert_eq!(a.device, PathBuf::from("b"));
+
+        let missing = args("retrack --device d.json --frames f.csv").unwrap_err();
+        assert_eq!(missing.kind(), ErrorKind::MissingRequiredArgument);
+        assert!(missing.to_string().contains("--out"), "{missing}");
+        let no_value = args("retrack --device").unwrap_err();
+        assert_eq!(no_value.kind(), ErrorKind::InvalidValue);
+        assert_eq!(
+            args("fly").unwrap_err().kind(),
+            ErrorKind::InvalidSubcommand
         );
-        assert!(
-            args("retrack --device")
-                .unwrap_err()
-                .contains("needs a path")
+        assert_eq!(
+            args("retrack --bogus x").unwrap_err().kind(),
+            ErrorKind::UnknownArgument
         );
-        assert!(args("fly").unwrap_err().contains("unknown command"));
-        assert!(
-            args("retrack --bogus x")
-                .unwrap_err()
-                .contains("unknown argument")
+        assert_eq!(
+            args("").unwrap_err().kind(),
+            ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+        );
+        assert_eq!(args("--help").unwrap_err().kind(), ErrorKind::DisplayHelp);
+    }
+
+    #[test]
+    fn errors_say_what_went_wrong_and_name_the_file() {
+        let e =
+            Error::read(Path::new("d.json"))(std::io::Error::from(std::io::ErrorKind::NotFound));
+        assert!(e.to_string().starts_with("cannot read d.json: "), "{e}");
+        let e = Error::malformed(Path::new("f.csv"))(FileError::SensorCount {
+            device: 8,
+            frames: 2,
+        });
+        assert_eq!(
+            e.to_string(),
+            "f.csv: the device has 8 sensors but the frames have 2"
         );
     }
 }
