@@ -31,16 +31,12 @@ from typing import Any
 
 import numpy as np
 
+from marlui import _native
 from marlui.cli import CliError, env_settings, layer_sizes
 
 AGENTS = ("interface", "user")
-TASKS = (
-    "character_creation",
-    "number_entry",
-    "block_building",
-    "out_of_reach",
-    "photo_menu",
-)
+#: the task names, as the native module defines them (`marlui-env`'s `TASKS`)
+TASKS = tuple(_native.tasks())
 INTERFACE_POLICIES = ("static", "random", "oracle")
 MODEL = "sb3/model.zip"
 

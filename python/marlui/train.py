@@ -30,15 +30,11 @@ from typing import Any
 
 import numpy as np
 
+from marlui import _native
 from marlui.cli import CliError, env_settings, layer_sizes, strict_json
 
-TASKS = (
-    "character_creation",
-    "number_entry",
-    "block_building",
-    "out_of_reach",
-    "photo_menu",
-)
+#: the task names, as the native module defines them (`marlui-env`'s `TASKS`)
+TASKS = tuple(_native.tasks())
 ENGINES = ("vector", "env-runners")
 CHECKPOINTS = "checkpoints"
 
