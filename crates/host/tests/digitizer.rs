@@ -249,7 +249,8 @@ fn a_fifo_is_read_without_blocking() {
     let mut pen = EvdevPen::open(&path, &ranges((0, 1000), (0, 1000))).unwrap();
     assert_eq!(pen.kind(), SourceKind::Fifo);
     let mut out = Vec::new();
-    // Nothing written (no writer yet): returns at once with nothing.
+    // Nothing written (no writer yet): returns at once with nothing. (A blocking read would
+    // hang here, not be slow: the bound is generous for a loaded machine.)
     let t = std::time::Instant::now();
     assert_eq!(pen.poll(&mut out).unwrap(), 0);
     let mut writer = std::fs::OpenOptions::new().write(true).open(&path).unwrap();
@@ -258,7 +259,7 @@ fn a_fifo_is_read_without_blocking() {
         0,
         "a writer that wrote nothing"
     );
-    assert!(t.elapsed() < std::time::Duration::from_millis(500));
+    assert!(t.elapsed() < std::time::Duration::from_secs(5));
     let (bytes, expected) = reports(3);
     // Two reports and part of the third.
     writer.write_all(&bytes[..2 * 6 * 24 + 30]).unwrap();
@@ -272,8 +273,25 @@ fn a_fifo_is_read_without_blocking() {
     let raw: Vec<_> = detailed.iter().map(|s| s.raw).collect();
     assert_eq!(raw, expected);
     drop(writer);
-    assert_eq!(pen.poll(&mut out).unwrap(), 0);
-    assert!(pen.at_end(), "the writer closed");
+    // The FIFO's end shows once no process holds its write end any more. Closing ours is not
+    // always that: another test thread of this process may be spawning a child right now
+    // (`Command::spawn`: fork, then exec), and between the fork and the exec the child holds
+    // a copy of every descriptor of this process, our writer included (O_CLOEXEC closes it
+    // only at the exec). Until then a read says EAGAIN (a writer exists), not EOF. So the end
+    // is awaited, never assumed: nothing more arrives meanwhile, and it shows as soon as the
+    // copy is gone (the deadline only bounds a hang).
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    loop {
+        assert_eq!(pen.poll(&mut out).unwrap(), 0);
+        if pen.at_end() {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the writer closed 30 s ago and the FIFO still has one"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
     std::fs::remove_file(&path).unwrap();
 }
 
