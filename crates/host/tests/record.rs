@@ -1,6 +1,8 @@
 //! `haptics magpen --record`: every stage in an MCAP file Foxglove can open, readable even
 //! after the process is killed.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::process::Command;
 use std::time::Duration;
@@ -111,8 +113,16 @@ fn a_recording_cut_by_sigkill_is_readable_up_to_the_last_chunk() {
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    // Homing and parking take about a second, then chunks close every 0.5 s.
-    std::thread::sleep(Duration::from_millis(3500));
+    // Homing and parking take about a second, then chunks close every 0.5 s: killed once the
+    // closed chunks hold what is asserted below (not after a fixed sleep, which a loaded
+    // machine may spend on homing alone).
+    common::wait_until_recorded(
+        &mut child,
+        &file,
+        "/magpen/pen",
+        101,
+        Duration::from_secs(60),
+    );
     child.kill().unwrap(); // SIGKILL on Unix
     child.wait().unwrap();
     let bytes = std::fs::read(&file).unwrap();

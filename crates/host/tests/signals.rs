@@ -1,6 +1,8 @@
 //! Ctrl-C (SIGINT) and SIGTERM end a run as `--duration` does: the safe state commanded, the
 //! summary printed, the recording finished (its summary section and end magic written).
 
+mod common;
+
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -12,12 +14,14 @@ fn temp(name: &str) -> std::path::PathBuf {
     std::env::temp_dir().join(format!("haptics-signals-{}-{name}", std::process::id()))
 }
 
-/// Runs `haptics ARGS --record FILE` for `after`, sends `signal` (a `kill -s` name), and
-/// returns the exit code, the JSON summary and the recording's bytes.
+/// Runs `haptics ARGS --record FILE` until its recording holds `at_least` messages on
+/// `topic` (so the run is under way, its signal handlers installed: not a fixed sleep, which a
+/// loaded machine may spend starting up), sends `signal` (a `kill -s` name), and returns the
+/// exit code, the JSON summary and the recording's bytes.
 fn interrupted(
     args: &[&str],
     signal: &str,
-    after: Duration,
+    (topic, at_least): (&str, usize),
     name: &str,
 ) -> (Option<i32>, serde_json::Value, Vec<u8>) {
     let file = temp(name);
@@ -30,7 +34,7 @@ fn interrupted(
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(after);
+    common::wait_until_recorded(&mut child, &file, topic, at_least, Duration::from_secs(60));
     let sent = Command::new("kill")
         .args(["-s", signal, &child.id().to_string()])
         .status()
@@ -66,7 +70,8 @@ fn sigint_ends_the_omni_loop_cleanly_with_the_recording_finished() {
     let (code, s, bytes) = interrupted(
         &["omni", "--device", "sim"],
         "INT",
-        Duration::from_secs(2),
+        // The summary must count more than 500 frames.
+        ("/omni/frame", 501),
         "omni.mcap",
     );
     assert_eq!(code, Some(0), "{s}");
@@ -92,7 +97,8 @@ fn sigterm_ends_the_magpen_loop_cleanly_with_the_recording_finished() {
     let (code, s, bytes) = interrupted(
         &["magpen", "--device", "sim", "--shape", "line"],
         "TERM",
-        Duration::from_secs(3),
+        // One command per control step; the summary must count more than 100 steps.
+        ("/magpen/command", 101),
         "magpen.mcap",
     );
     assert_eq!(code, Some(0), "{s}");
