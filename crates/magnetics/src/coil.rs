@@ -43,6 +43,8 @@ impl core::fmt::Display for CoilError {
     }
 }
 
+impl core::error::Error for CoilError {}
+
 /// Temperature coefficient of copper's resistance near 20 °C (1/K).
 pub const COPPER_TEMPERATURE_COEFFICIENT: f64 = 3.93e-3;
 

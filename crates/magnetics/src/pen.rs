@@ -63,6 +63,8 @@ impl core::fmt::Display for PenModelError {
     }
 }
 
+impl core::error::Error for PenModelError {}
+
 /// Parameters of the in-plane model (thesis table "List of electromagnet model and hardware
 /// parameters").
 #[derive(Clone, Copy, Debug, PartialEq)]

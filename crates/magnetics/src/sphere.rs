@@ -57,6 +57,8 @@ impl core::fmt::Display for SphereError {
     }
 }
 
+impl core::error::Error for SphereError {}
+
 fn check_finite<T: RealField + Copy>(
     v: &Vector3<T>,
     name: &'static str,

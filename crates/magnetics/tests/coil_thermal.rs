@@ -232,3 +232,13 @@ fn ripple_gate_waits_for_a_steady_current() {
     }
     assert!((gated.estimate().unwrap() - r).abs() < 1e-6);
 }
+
+#[test]
+fn the_error_types_are_core_errors_that_say_what_went_wrong() {
+    fn message(e: &dyn core::error::Error) -> String {
+        e.to_string()
+    }
+    assert!(message(&magnetics::coil::CoilError::InvalidTimeStep).contains("time step"));
+    assert!(message(&magnetics::sphere::SphereError::ZeroToolMoment).contains("zero"));
+    assert!(message(&magnetics::pen::PenModelError::NotPositiveFinite("h")).contains("`h`"));
+}

@@ -171,6 +171,8 @@ impl fmt::Display for RowError {
     }
 }
 
+impl core::error::Error for RowError {}
+
 /// Streams FRAMES.csv row by row.
 pub struct FramesReader<R: BufRead> {
     reader: R,

@@ -52,5 +52,4 @@ impl core::fmt::Display for TrackError {
     }
 }
 
-#[cfg(feature = "std")]
-impl std::error::Error for TrackError {}
+impl core::error::Error for TrackError {}

@@ -105,3 +105,17 @@ fn a_plain_ring_round_trips() {
     let dev = Device::ring(6, 0.05, -0.02, 1.0).unwrap();
     assert_eq!(parse_device(&device_to_json(&dev)).unwrap(), dev);
 }
+
+#[test]
+fn the_error_types_are_core_errors_that_say_what_went_wrong() {
+    fn message(e: &dyn core::error::Error) -> String {
+        e.to_string()
+    }
+    let e = omni_track::TrackError::InvalidDevice("no sensors");
+    assert_eq!(message(&e), "invalid device: no sensors");
+    let row = omni_track::io::RowError {
+        line: 7,
+        message: "expected 25 values, found 3".into(),
+    };
+    assert_eq!(message(&row), "line 7: expected 25 values, found 3");
+}

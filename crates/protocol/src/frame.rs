@@ -41,6 +41,8 @@ impl core::fmt::Display for EncodeError {
     }
 }
 
+impl core::error::Error for EncodeError {}
+
 /// What was wrong with a payload that passed the CRC (a sender bug or another minor version).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Malformed {
@@ -161,6 +163,8 @@ impl core::fmt::Display for DecodeError {
         }
     }
 }
+
+impl core::error::Error for DecodeError {}
 
 /// Encodes `message` as one wire frame (COBS, delimiter included) at the start of `out` and
 /// returns the bytes written. A buffer of [`MAX_FRAME_LEN`] bytes always suffices.

@@ -61,6 +61,8 @@ impl core::fmt::Display for HandshakeError {
     }
 }
 
+impl core::error::Error for HandshakeError {}
+
 /// Accepts a peer's version if its major equals ours; returns the version both sides speak
 /// (our major, the smaller minor).
 pub fn accept_hello(

@@ -101,6 +101,8 @@ impl core::fmt::Display for InvalidCommand {
     }
 }
 
+impl core::error::Error for InvalidCommand {}
+
 impl HostMessage {
     /// Checks every value against its documented domain: all floats finite, duties in
     /// [−1, 1], intensity in [0, 1], configuration limits positive.

@@ -439,3 +439,20 @@ proptest! {
         prop_assert!(matches!(r, Err(DecodeError::Crc { .. })), "{:?} {:?}", bits, r);
     }
 }
+
+#[test]
+fn every_error_type_is_a_core_error_that_says_what_went_wrong() {
+    fn message(e: &dyn core::error::Error) -> String {
+        e.to_string()
+    }
+    assert!(message(&DecodeError::Cobs).contains("COBS"));
+    assert!(
+        message(&protocol::EncodeError::BufferTooSmall {
+            needed: 9,
+            available: 3
+        })
+        .contains("3 bytes given, 9 needed")
+    );
+    assert!(message(&HandshakeError::NotEstablished).contains("no handshake yet"));
+    assert!(message(&protocol::InvalidCommand { field: "duty" }).contains("`duty`"));
+}
