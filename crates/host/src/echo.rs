@@ -227,26 +227,7 @@ fn vec_str<const N: usize>(v: &[f64; N]) -> String {
     s
 }
 
-fn track_state(state: u8) -> &'static str {
-    match state {
-        TRACK_LOST => "lost",
-        TRACK_ACQUIRED => "acquired",
-        TRACK_TRACKING => "tracking",
-        TRACK_COASTING => "coasting",
-        _ => "?",
-    }
-}
-
-fn force_status(status: u8) -> &'static str {
-    match status {
-        FORCE_REACHED => "reached",
-        FORCE_CURRENT_LIMITED => "current-limited",
-        FORCE_THERMAL_LIMITED => "thermal-limited",
-        FORCE_UNREACHABLE => "unreachable",
-        FORCE_SAFE => "safe",
-        _ => "?",
-    }
-}
+use omni_control::{force_name as force_status, track_name as track_state};
 
 impl Echo for OmniFrameSample {
     fn human(&self) -> String {

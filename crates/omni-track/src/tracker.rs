@@ -9,22 +9,52 @@ use crate::model::Device;
 use crate::solver::{Pose, Prepared, Prior, Solution, SolverOptions, solve};
 
 /// What the tracker knows about the tool in a frame.
+///
+/// The discriminants are the tracking-status codes on the host's IPC topics
+/// (`OmniPoseSample::state`) and in its MCAP recordings: lost 0, acquired 1, tracking 2,
+/// coasting 3 ([`Status::code`], [`Status::from_code`]). They are part of that contract: never
+/// renumber them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
 pub enum Status {
     /// Warm-started from the previous frame and consistent with the model.
-    Tracking,
+    Tracking = 2,
     /// Found from scratch this frame (first frame, or after being lost).
-    Acquired,
+    Acquired = 1,
     /// The frame alone says too little (too few unclipped axes when the coils saturate the
     /// sensors, or a fit less precise than `max_position_sigma`): the pose fuses it with the
     /// Kalman prediction, for at most `TrackerConfig::max_coast` seconds in a row.
-    Coasting,
+    Coasting = 3,
     /// No usable pose: the tool is absent or too far to be located (position σ above the
     /// limit), it has coasted too long, or the fit is inconsistent (`χ²/dof` above the limit).
-    Lost,
+    Lost = 0,
 }
 
 impl Status {
+    /// Every status, in code order (`ALL[k].code() == k`).
+    pub const ALL: [Self; 4] = [Self::Lost, Self::Acquired, Self::Tracking, Self::Coasting];
+
+    /// The status code on IPC and in recordings (see the type's documentation).
+    pub const fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// The status of a code, `None` for a code no status has.
+    pub const fn from_code(code: u8) -> Option<Self> {
+        match code {
+            0 => Some(Self::Lost),
+            1 => Some(Self::Acquired),
+            2 => Some(Self::Tracking),
+            3 => Some(Self::Coasting),
+            _ => None,
+        }
+    }
+
+    /// The name written to POSES.csv and recordings (the same as [`Status::as_str`]).
+    pub fn name(self) -> &'static str {
+        self.as_str()
+    }
+
     /// The name written to POSES.csv.
     pub fn as_str(&self) -> &'static str {
         match self {

@@ -113,7 +113,7 @@ impl OmniArgs {
             ));
         }
         maps.max_distance = self.max_distance;
-        App::new(self.app, &maps, self.damping)
+        App::new(self.app, &maps, self.damping).map_err(|e| e.to_string())
     }
 
     fn options(&self) -> Result<OmniOptions, String> {

@@ -7,6 +7,9 @@
 //!       → force law (F → I) → thermal limiter → SetCoilCurrents
 //! ```
 //!
+//! The computation is [`omni_control::OmniPipeline`] (no I/O, no clock); this module is the
+//! driver around it: receive, decode, faults, `pipeline.step`, send, statistics, sinks.
+//!
 //! The loop is driven by the board's frames, over any [`Link`]: the virtual Omni in this
 //! process ([`crate::board::SimLink`], held to the wall clock) or a serial port. It measures the
 //! latency from a frame's bytes arriving to its command leaving and counts deadline misses (a
@@ -14,7 +17,6 @@
 //! arrived). On exit — `--duration`, Ctrl-C, a fault, the board going away — zero currents are
 //! commanded first.
 
-pub mod app;
 pub mod cli;
 pub mod publish;
 mod sinks;
@@ -23,11 +25,10 @@ use std::fmt;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use magnetics::coil::{CoilParams, ResistanceEstimator, ThermalGuard};
 use magnetics::dipole;
-use magnetics::sphere::{CoilCalibration, ForceLaw, ForceStatus};
-use nalgebra::{Matrix3, Vector3};
-use omni_track::{Device, Sensor, Status as TrackStatus, Tracker, TrackerConfig};
+use nalgebra::Vector3;
+use omni_control::{ForceOutcome, OmniPipeline, PipelineOptions, TrackStatus};
+use omni_track::{Device, Sensor};
 use protocol::device::{DeviceKind, Fault, OmniFrame};
 use protocol::host::CoilCurrents;
 use protocol::{
@@ -36,7 +37,13 @@ use protocol::{
 };
 use sim::{OmniHand, OmniHandConfig, OmniSimConfig, VirtualOmni};
 
-pub use app::{App, AppKind, Bump, ForceMapSettings, ToolState};
+/// The applications (moved to `omni-control`; re-exported for the CLI and the tests).
+pub mod app {
+    pub use omni_control::app::*;
+}
+pub use omni_control::{
+    App, AppKind, Application, Bump, ForceMapSettings, ToolState, coil_calibration, readings, slew,
+};
 pub use sinks::{OmniRecorder, POSE_LOG_HEADER, PoseLog, Sink};
 
 use crate::board::{Link, LinkError};
@@ -80,6 +87,8 @@ pub enum OmniError {
     Configure(String),
     /// The tracker's device model is unusable.
     Model(String),
+    /// The control pipeline refused its settings or the device model.
+    Control(omni_control::ControlError),
     /// The board went away mid-run; zero currents were commanded (if the link still took
     /// bytes) and the figures so far are attached.
     Lost(LinkError, Box<OmniStats>),
@@ -93,6 +102,7 @@ impl fmt::Display for OmniError {
             Self::Connect(e) => write!(f, "{e}"),
             Self::Configure(e) => write!(f, "configuring the Omni: {e}"),
             Self::Model(e) => write!(f, "device model: {e}"),
+            Self::Control(e) => write!(f, "{e}"),
             Self::Lost(e, _) => write!(f, "{e}; the coils were commanded off"),
             Self::Fault(report, _) => write!(
                 f,
@@ -131,10 +141,11 @@ pub struct OmniStats {
     pub latency: Histogram,
     /// Frames answered later than one frame period after they arrived, plus missed frames.
     pub deadline_misses: u64,
-    /// Frames per tracker status: tracking, acquired, coasting, lost.
+    /// Frames per tracker status, indexed by its code ([`TrackStatus::code`]: lost,
+    /// acquired, tracking, coasting).
     pub tracked: [u64; 4],
-    /// Commands per force-law outcome: reached, current-limited, unreachable, thermally
-    /// limited, zero (no pose or no intent).
+    /// Commands per force-law outcome, indexed by its code ([`ForceOutcome::code`]: reached,
+    /// current-limited, thermally limited, unreachable, zero).
     pub force_status: [u64; 5],
     /// Tracking error against the virtual board's ground truth (m), when known.
     pub tracking_error: Option<Histogram>,
@@ -172,24 +183,6 @@ impl Default for OmniStats {
             safe_state_commanded: false,
             last_position: None,
         }
-    }
-}
-
-const TRACK_NAMES: [&str; 4] = ["tracking", "acquired", "coasting", "lost"];
-const FORCE_NAMES: [&str; 5] = [
-    "reached",
-    "current_limited",
-    "unreachable",
-    "thermal_limited",
-    "zero",
-];
-
-fn track_index(s: TrackStatus) -> usize {
-    match s {
-        TrackStatus::Tracking => 0,
-        TrackStatus::Acquired => 1,
-        TrackStatus::Coasting => 2,
-        TrackStatus::Lost => 3,
     }
 }
 
@@ -231,12 +224,12 @@ impl OmniStats {
     /// The exit summary.
     pub fn to_json(&self) -> serde_json::Value {
         let mut tracked = serde_json::Map::new();
-        for (name, n) in TRACK_NAMES.iter().zip(self.tracked) {
-            tracked.insert((*name).into(), n.into());
+        for (status, n) in TrackStatus::ALL.iter().zip(self.tracked) {
+            tracked.insert(status.name().into(), n.into());
         }
         let mut force = serde_json::Map::new();
-        for (name, n) in FORCE_NAMES.iter().zip(self.force_status) {
-            force.insert((*name).into(), n.into());
+        for (outcome, n) in ForceOutcome::ALL.iter().zip(self.force_status) {
+            force.insert(outcome.name().into(), n.into());
         }
         let mut j = serde_json::json!({
             "wall_s": self.wall_s,
@@ -300,8 +293,8 @@ pub struct FrameOutcome {
     pub force_commanded: Vector3<f64>,
     /// Coil currents commanded (A).
     pub currents: [f64; 3],
-    /// Index into the force-law outcomes (see [`OmniStats::force_status`]).
-    pub force_status: usize,
+    /// What became of the requested force ([`ForceOutcome::Zero`] when unanswered).
+    pub force_status: ForceOutcome,
     /// Command sequence number.
     pub command_seq: u32,
     /// Frame bytes in → command out (ns).
@@ -391,17 +384,6 @@ pub(crate) fn send_safe(link: &mut dyn Link, seq: u32) -> Result<(), LinkError> 
             currents: [0.0; 3],
         }),
     )
-}
-
-/// Readings (T) and overflow flags of a frame.
-pub(crate) fn readings(frame: &OmniFrame) -> ([Vector3<f64>; 8], [[bool; 3]; 8]) {
-    let field = core::array::from_fn(|i| {
-        Vector3::from(frame.field_counts[i].map(|c| f64::from(frame.range.to_tesla(c))))
-    });
-    let overflow = core::array::from_fn(|i| {
-        core::array::from_fn(|k| frame.overflow.0 & (1 << (3 * i + k)) != 0)
-    });
-    (field, overflow)
 }
 
 /// Connects: handshake, configuration, and the board's fault state. A watchdog trip latched
@@ -502,35 +484,19 @@ pub fn run<L: Link>(
     stop: &AtomicBool,
     hooks: &mut Hooks<'_, L>,
 ) -> Result<OmniStats, OmniError> {
-    if !(options.max_force.is_finite() && options.max_force >= 0.0) {
-        return Err(OmniError::Model(format!(
-            "max force {}: must be ≥ 0 N",
-            options.max_force
-        )));
-    }
-    if !(options.current_limit.is_finite() && options.current_limit > 0.0) {
-        return Err(OmniError::Model(format!(
-            "current limit {}: must be > 0 A",
-            options.current_limit
-        )));
-    }
+    // The limits are checked (by the pipeline) before the board is touched.
+    let mut pipeline = OmniPipeline::new(
+        device,
+        PipelineOptions {
+            max_force: options.max_force,
+            current_limit: options.current_limit,
+            slew_per_frame: options.slew_per_frame,
+            max_hold: WATCHDOG,
+        },
+        Box::new(options.app.clone()),
+    )
+    .map_err(OmniError::Control)?;
     let mut decoder = connect(link, options.current_limit)?;
-    let calibration = CoilCalibration::new(Matrix3::from_iterator(
-        device_coil_calibration(&device).iter().copied(),
-    ))
-    .map_err(|e| OmniError::Model(format!("{e:?}")))?;
-    let law = ForceLaw::new(calibration, options.current_limit)
-        .map_err(|e| OmniError::Model(format!("{e:?}")))?;
-    let coil_params: [CoilParams<f64>; 3] = core::array::from_fn(CoilParams::omni_v2);
-    let mut guard =
-        ThermalGuard::new(coil_params).map_err(|e| OmniError::Model(format!("{e:?}")))?;
-    // The firmware's estimator settings: a window of 32 frames, only while the current is
-    // steady (an inductive transient is not resistance).
-    let mut estimators: [ResistanceEstimator<f64, { firmware::omni::WINDOW }>; 3] =
-        core::array::from_fn(|_| ResistanceEstimator::new(0.2).with_max_ripple(0.05));
-    let tool_moment = device.tool_moment;
-    let mut tracker = Tracker::new(device, TrackerConfig::default());
-    let mut app = options.app.clone();
 
     let mut stats = OmniStats::default();
     let start = Instant::now();
@@ -543,9 +509,7 @@ pub fn run<L: Link>(
     let mut last_frame_at = start;
     let mut last_seq: Option<u32> = None;
     let mut command_seq: u32 = 0;
-    let mut last_command: Option<(Instant, [f64; 3])> = None;
     let mut frames_in_batch: Vec<OmniFrame> = Vec::with_capacity(16);
-    let mut previous_measured: Option<Vector3<f64>> = None;
 
     let result: Result<(), OmniError> = 'run: loop {
         if stop.load(Ordering::Relaxed) || end.is_some_and(|e| Instant::now() >= e) {
@@ -597,10 +561,10 @@ pub fn run<L: Link>(
             continue;
         }
         last_frame_at = received;
-        if matches!(app, App::External(_))
+        if pipeline.takes_intent()
             && let Some(f) = hooks.intent.as_mut().and_then(|i| i())
         {
-            app = App::External(f);
+            pipeline.set_intent(f);
         }
         let received_ns = u64::try_from(received.duration_since(start).as_nanos()).unwrap_or(0);
         let count = frames_in_batch.len();
@@ -615,132 +579,44 @@ pub fn run<L: Link>(
                 }
             }
             last_seq = Some(frame.seq);
-            let (field, overflow) = readings(frame);
-            let measured = Vector3::from(frame.coils.map(|c| f64::from(c.current)));
-            for (k, c) in frame.coils.iter().enumerate() {
-                let p = &coil_params[k];
-                if estimators[k].push(f64::from(c.voltage), f64::from(c.current))
-                    && let Some(r) = estimators[k].estimate()
-                    // Plausible for a copper coil (−40 to 250 °C), as the firmware checks.
-                    && (p.resistance(-40.0)..=p.resistance(250.0)).contains(&r)
-                {
-                    guard.set_temperature(k, p.temperature_from_resistance(r));
-                }
-            }
-            let t = frame.timestamp_us as f64 * 1e-6;
-            // The sensors sampled somewhere between this tick and the previous one.
-            let seen = previous_measured.map_or(measured, |p| (p + measured) * 0.5);
-            previous_measured = Some(measured);
-            let estimate = tracker.update(t, &field, &overflow, &seen);
-            stats.tracked[track_index(estimate.status)] += 1;
-            let pose = estimate.pose.map(|p| (p.position, p.axis));
-            stats.last_position = pose.map(|p| p.0);
             // Only the newest frame of a batch is answered: older ones are already late. Every
-            // frame is tracked and goes to the sinks.
-            // Unanswered, the frame carries the command in force.
+            // frame is tracked and goes to the sinks; unanswered, it carries the command in
+            // force.
+            let answer = k + 1 == count;
+            let step = pipeline.step(frame, start.elapsed(), answer);
+            stats.tracked[usize::from(step.status.code())] += 1;
+            stats.last_position = step.pose.map(|p| p.0);
             let mut outcome = FrameOutcome {
                 frame: *frame,
-                field,
+                field: step.field,
                 received_ns,
-                status: estimate.status,
-                pose,
-                velocity: estimate.velocity,
-                iterations: estimate.iterations,
-                chi2_dof: estimate.chi2_dof,
+                status: step.status,
+                pose: step.pose,
+                velocity: step.velocity,
+                iterations: step.iterations,
+                chi2_dof: step.chi2_dof,
                 answered: false,
                 force_requested: Vector3::zeros(),
                 force_commanded: Vector3::zeros(),
-                currents: last_command.map_or([0.0; 3], |(_, c)| c),
-                force_status: 4,
+                currents: step.currents,
+                force_status: ForceOutcome::Zero,
                 command_seq,
                 latency_ns: 0,
             };
-            if k + 1 < count {
+            if !answer {
                 for s in hooks.sinks.iter_mut() {
                     s.frame(&outcome);
                 }
                 continue;
             }
-            if let (Some(e), Some((p, _))) = (hooks.truth.as_mut().and_then(|t| t(link)), pose) {
+            if let (Some(e), Some((p, _))) = (hooks.truth.as_mut().and_then(|t| t(link)), step.pose)
+            {
                 stats
                     .tracking_error
                     .get_or_insert_with(|| Histogram::new(1e-6, 0.2))
                     .record((e - p).norm());
             }
-
-            // Intent → force law → thermal limiter.
-            let (force_requested, mut force_commanded, mut currents, mut force_status) = match pose
-            {
-                Some((position, axis)) => {
-                    let tool = ToolState {
-                        position,
-                        moment: axis * tool_moment,
-                        velocity: estimate.velocity,
-                    };
-                    let f = app::cap_force(app.force(&tool), options.max_force);
-                    if f.norm() == 0.0 {
-                        (f, Vector3::zeros(), [0.0; 3], 4)
-                    } else {
-                        match law.solve(&position, &tool.moment, &f) {
-                            Ok(c) => (
-                                f,
-                                c.achieved,
-                                [c.currents.x, c.currents.y, c.currents.z],
-                                match c.status {
-                                    ForceStatus::Reached => 0,
-                                    ForceStatus::CurrentLimited { .. } => 1,
-                                    ForceStatus::Unreachable { .. } => 2,
-                                },
-                            ),
-                            Err(_) => (f, Vector3::zeros(), [0.0; 3], 4),
-                        }
-                    }
-                }
-                None => (Vector3::zeros(), Vector3::zeros(), [0.0; 3], 4),
-            };
-            let now = Instant::now();
-            if let Some((at, applied)) = last_command {
-                let held = now
-                    .duration_since(at)
-                    .as_secs_f64()
-                    .min(WATCHDOG.as_secs_f64());
-                if held > 0.0 {
-                    let _ = guard.advance(&applied, held);
-                }
-            }
-            match guard.limit(&currents, WATCHDOG.as_secs_f64()) {
-                Ok(limited) => {
-                    if limited.scale < 1.0 {
-                        currents = limited.currents;
-                        force_commanded *= limited.scale;
-                        force_status = 3;
-                    }
-                }
-                Err(_) => {
-                    currents = [0.0; 3];
-                    force_commanded = Vector3::zeros();
-                    force_status = 4;
-                }
-            }
-            // The last word before the wire: finite and within the limit, always.
-            if !currents.iter().all(|c| c.is_finite()) {
-                currents = [0.0; 3];
-                force_status = 4;
-            }
-            let limit = options.current_limit;
-            currents = currents.map(|c| c.clamp(-limit, limit));
-            let previous = last_command.map_or([0.0; 3], |(_, c)| c);
-            let slewed = slew(previous, currents, options.slew_per_frame);
-            if slewed != currents {
-                let target = Vector3::from(currents);
-                let ratio = if target.norm() > 0.0 {
-                    Vector3::from(slewed).dot(&target) / target.norm_squared()
-                } else {
-                    0.0
-                };
-                force_commanded *= ratio.clamp(0.0, 1.0);
-                currents = slewed;
-            }
+            let currents = step.currents;
             command_seq = command_seq.wrapping_add(1);
             let command = HostMessage::SetCoilCurrents(CoilCurrents {
                 seq: command_seq,
@@ -750,20 +626,18 @@ pub fn run<L: Link>(
                 break 'run Err(OmniError::Lost(e, Box::default()));
             }
             let sent = Instant::now();
-            last_command = Some((sent, currents));
             stats.commands += 1;
-            stats.force_status[force_status] += 1;
+            stats.force_status[usize::from(step.force.code())] += 1;
             let latency = sent.duration_since(received);
             stats.latency.record(latency.as_secs_f64());
             if latency > FRAME_PERIOD {
                 stats.deadline_misses += 1;
             }
-            stats.coil_temperature_c = guard.temperatures();
+            stats.coil_temperature_c = pipeline.coil_temperatures();
             outcome.answered = true;
-            outcome.force_requested = force_requested;
-            outcome.force_commanded = force_commanded;
-            outcome.currents = currents;
-            outcome.force_status = force_status;
+            outcome.force_requested = step.force_requested;
+            outcome.force_commanded = step.force_commanded;
+            outcome.force_status = step.force;
             outcome.command_seq = command_seq;
             outcome.latency_ns = u64::try_from(latency.as_nanos()).unwrap_or(u64::MAX);
             for s in hooks.sinks.iter_mut() {
@@ -804,38 +678,6 @@ pub fn run<L: Link>(
     }
 }
 
-/// Moves `from` towards `to` by at most `step` amperes on any coil, all coils along the same
-/// straight line (so the electromagnet's moment turns smoothly).
-///
-/// Why: each magnetometer samples at its own phase within a frame, while the frame reports
-/// the currents of the control tick. A current that jumps between two frames makes the coil
-/// field a sensor saw differ from the one the tracker subtracts (`G_i I`): at 1 A, about
-/// 0.25 mT at the ring, which the tracker reads as millimetres. The coils' own L/R (1.5 ms)
-/// smooths less than that.
-pub fn slew(from: [f64; 3], to: [f64; 3], step: f64) -> [f64; 3] {
-    let delta = Vector3::from(to) - Vector3::from(from);
-    let peak = delta.amax();
-    if peak <= step || step.is_nan() || step < 0.0 {
-        return to;
-    }
-    let d = delta * (step / peak);
-    [from[0] + d.x, from[1] + d.y, from[2] + d.z]
-}
-
-/// The electromagnet's calibration `C` as the device model holds it: recovered from the coil
-/// maps, `G_i = J_i C` with `J_i = ∂B/∂m(s_i)`, by least squares over the sensors.
-fn device_coil_calibration(device: &Device<f64>) -> Matrix3<f64> {
-    let mut jtj = Matrix3::zeros();
-    let mut jtg = Matrix3::zeros();
-    for s in device.sensors() {
-        // The map is in the sensor frame: rotate it into the device frame first.
-        let j = dipole::field_jacobian_moment(&s.position);
-        jtj += j.transpose() * j;
-        jtg += j.transpose() * (s.rotation * s.coil_map);
-    }
-    jtj.try_inverse().map_or(Matrix3::zeros(), |inv| inv * jtg)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -844,9 +686,14 @@ mod tests {
     fn the_model_of_the_virtual_board_returns_its_calibration() {
         let config = OmniSimConfig::omni_v2();
         let device = device_model(&config).unwrap();
-        let c = device_coil_calibration(&device);
+        let c = coil_calibration(&device);
         assert!((c - config.calibration).norm() < 1e-9, "{c}");
         assert_eq!(device.tool_moment, config.tool_moment);
+    }
+
+    #[test]
+    fn the_pipeline_estimates_coil_resistance_over_the_firmware_window() {
+        assert_eq!(omni_control::RESISTANCE_WINDOW, firmware::omni::WINDOW);
     }
 
     #[test]

@@ -5,12 +5,7 @@
 use std::cell::RefCell;
 
 use nalgebra::Vector3;
-use omni_track::Status as TrackStatus;
-use protocol::ipc::{
-    FORCE_CURRENT_LIMITED, FORCE_REACHED, FORCE_SAFE, FORCE_THERMAL_LIMITED, FORCE_UNREACHABLE,
-    OmniCommandSample, OmniFrameSample, OmniPoseSample, OmniStatusSample, TRACK_ACQUIRED,
-    TRACK_COASTING, TRACK_LOST, TRACK_TRACKING,
-};
+use protocol::ipc::{OmniCommandSample, OmniFrameSample, OmniPoseSample, OmniStatusSample};
 
 use super::{FrameOutcome, OmniStats, Sink};
 use crate::ipc::{Bus, OmniTopics, monotonic_ns};
@@ -43,26 +38,6 @@ impl<'a> Publish<'a> {
     }
 }
 
-/// Our force-law outcome index (see `OmniStats::force_status`) as the topic's code.
-fn force_code(index: usize) -> u8 {
-    match index {
-        0 => FORCE_REACHED,
-        1 => FORCE_CURRENT_LIMITED,
-        2 => FORCE_UNREACHABLE,
-        3 => FORCE_THERMAL_LIMITED,
-        _ => FORCE_SAFE,
-    }
-}
-
-fn track_code(status: TrackStatus) -> u8 {
-    match status {
-        TrackStatus::Tracking => TRACK_TRACKING,
-        TrackStatus::Acquired => TRACK_ACQUIRED,
-        TrackStatus::Coasting => TRACK_COASTING,
-        TrackStatus::Lost => TRACK_LOST,
-    }
-}
-
 impl Sink for Publish<'_> {
     fn frame(&mut self, o: &FrameOutcome) {
         let now = monotonic_ns();
@@ -84,7 +59,7 @@ impl Sink for Publish<'_> {
         pose.velocity = [o.velocity.x, o.velocity.y, o.velocity.z];
         pose.frame_seq = o.frame.seq;
         pose.iterations = u32::try_from(o.iterations).unwrap_or(u32::MAX);
-        pose.state = track_code(o.status);
+        pose.state = o.status.code();
         let topics = self.topics;
         let mut t = topics.borrow_mut();
         let r = t.publish_frame(&frame);
@@ -98,7 +73,7 @@ impl Sink for Publish<'_> {
             c.force_commanded = v3(o.force_commanded);
             c.currents = o.currents;
             c.frame_seq = o.frame.seq;
-            c.status = force_code(o.force_status);
+            c.status = o.force_status.code();
             t.publish_command(&c)
         });
         drop(t);

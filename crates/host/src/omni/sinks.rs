@@ -9,7 +9,7 @@ use std::io::{BufWriter, Write};
 use nalgebra::Vector3;
 use serde_json::json;
 
-use super::{FORCE_NAMES, FrameOutcome, OmniStats, TRACK_NAMES, track_index};
+use super::{FrameOutcome, OmniStats};
 use crate::record::{POSE_SCHEMA, RecordError, Recorder, pose_in_frame, stamp};
 
 /// Receives the loop's results.
@@ -73,7 +73,7 @@ impl Sink for PoseLog {
             "{},{},{},{:.7},{:.7},{:.7},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{}",
             o.frame.seq,
             o.frame.timestamp_us,
-            o.status.as_str(),
+            o.status.name(),
             p.x,
             p.y,
             p.z,
@@ -244,7 +244,7 @@ impl Sink for OmniRecorder {
             json!({
                 "timestamp": stamp(ns),
                 "frame_seq": f.seq,
-                "status": TRACK_NAMES[track_index(o.status)],
+                "status": o.status.name(),
                 "position_m": p,
                 "axis": u,
                 "velocity_m_s": dp3(&v, 6),
@@ -264,7 +264,7 @@ impl Sink for OmniRecorder {
                     "force_requested_n": dp3(&fr, 7),
                     "force_commanded_n": dp3(&fc, 7),
                     "currents_a": o.currents.map(|i| dp(i, 5)),
-                    "force_law": FORCE_NAMES[o.force_status.min(4)],
+                    "force_law": o.force_status.name(),
                     "latency_us": dp(o.latency_ns as f64 * 1e-3, 1),
                 }),
             ));

@@ -1,5 +1,7 @@
-//! The applications `haptics omni` runs: each turns the tracked tool into a force intent (N,
-//! device frame), which the force law then renders.
+//! The applications the Omni pipeline runs (`haptics omni --app`): each turns the tracked tool
+//! into a force intent (N, device frame), which the force law then renders. Every application
+//! is an [`Application`]; [`App`] is the built-in set the command line builds ([`AppKind`],
+//! [`ForceMapSettings`], [`App::new`]).
 //!
 //! Every built-in application is one of two mechanisms:
 //! * **force maps** (`force-map`, `surface`): a sum of Omni-v1 force maps
@@ -8,7 +10,8 @@
 //! * **drag**: viscous stirring, `F = −b·v`.
 //!
 //! `none` asks for no force (tracking only); `external` takes the intent another process
-//! publishes (see the host README, IPC topics).
+//! publishes (see the host README, IPC topics): the driver hands it over with
+//! [`Application::set_intent`].
 
 use std::fmt;
 use std::str::FromStr;
@@ -71,16 +74,47 @@ impl fmt::Display for AppKind {
 }
 
 impl FromStr for AppKind {
-    type Err = String;
+    type Err = AppError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         Self::ALL
             .into_iter()
             .find(|a| a.name() == s)
-            .ok_or_else(|| {
-                let names: Vec<_> = Self::ALL.iter().map(|a| a.name()).collect();
-                format!("unknown application `{s}` (one of: {})", names.join(", "))
+            .ok_or_else(|| AppError::UnknownApp {
+                name: s.to_string(),
+                choices: Self::ALL
+                    .iter()
+                    .map(|a| a.name())
+                    .collect::<Vec<_>>()
+                    .join(", "),
             })
     }
+}
+
+/// Why an application or its settings could not be built.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum AppError {
+    /// `--app` named no application.
+    #[error("unknown application `{name}` (one of: {choices})")]
+    UnknownApp {
+        /// The name given.
+        name: String,
+        /// The names there are, comma-separated.
+        choices: String,
+    },
+    /// A `--centre` that does not parse or is out of range.
+    #[error("`{text}`: {reason}")]
+    Bump {
+        /// The text given.
+        text: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A force map the magnetics model refuses (angles or distance out of range).
+    #[error("force map: {0}")]
+    ForceMap(magnetics::sphere::SphereError),
+    /// A damping that is negative or not finite.
+    #[error("--damping {0}: must be ≥ 0 N·s/m")]
+    Damping(f64),
 }
 
 /// One force-map potential on the sphere.
@@ -95,36 +129,43 @@ pub struct Bump {
 }
 
 impl FromStr for Bump {
-    type Err = String;
+    type Err = AppError;
     /// `POLAR_DEG,AZIMUTH_DEG[,PEAK_MOMENT]`, e.g. `0,0` (the north pole) or `30,120,-2`.
     fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let fail = |reason: String| AppError::Bump {
+            text: s.to_string(),
+            reason,
+        };
         let parts: Vec<&str> = s.split(',').map(str::trim).collect();
-        let number = |i: usize, what: &str| -> Result<f64, String> {
-            let v: f64 = parts[i]
+        let number = |part: &str, what: &str| -> Result<f64, AppError> {
+            let v: f64 = part
                 .parse()
-                .map_err(|_| format!("`{s}`: {what} `{}` is not a number", parts[i]))?;
+                .map_err(|_| fail(format!("{what} `{part}` is not a number")))?;
             if v.is_finite() {
                 Ok(v)
             } else {
-                Err(format!("`{s}`: {what} must be finite"))
+                Err(fail(format!("{what} must be finite")))
             }
         };
-        if !(2..=3).contains(&parts.len()) {
-            return Err(format!(
-                "`{s}`: expected POLAR_DEG,AZIMUTH_DEG[,PEAK_MOMENT_AM2]"
-            ));
-        }
-        let polar = number(0, "polar angle")?;
+        let (polar, azimuth, peak) = match parts.as_slice() {
+            [p, a] => (*p, *a, None),
+            [p, a, m] => (*p, *a, Some(*m)),
+            _ => {
+                return Err(fail(
+                    "expected POLAR_DEG,AZIMUTH_DEG[,PEAK_MOMENT_AM2]".to_string(),
+                ));
+            }
+        };
+        let polar = number(polar, "polar angle")?;
         if !(0.0..=180.0).contains(&polar) {
-            return Err(format!("`{s}`: polar angle must be in [0, 180] degrees"));
+            return Err(fail("polar angle must be in [0, 180] degrees".to_string()));
         }
         Ok(Self {
             polar: polar.to_radians(),
-            azimuth: number(1, "azimuth")?.to_radians(),
-            peak_moment: if parts.len() == 3 {
-                number(2, "peak moment")?
-            } else {
-                DEFAULT_PEAK_MOMENT
+            azimuth: number(azimuth, "azimuth")?.to_radians(),
+            peak_moment: match peak {
+                Some(m) => number(m, "peak moment")?,
+                None => DEFAULT_PEAK_MOMENT,
             },
         })
     }
@@ -194,7 +235,7 @@ impl ForceMapSettings {
         }
     }
 
-    fn maps(&self) -> Result<Vec<ForceMap<f64>>, String> {
+    fn maps(&self) -> Result<Vec<ForceMap<f64>>, AppError> {
         self.bumps
             .iter()
             .map(|b| {
@@ -211,7 +252,7 @@ impl ForceMapSettings {
                     self.theta2,
                     self.max_distance,
                 )
-                .map_err(|e| format!("force map: {e}"))
+                .map_err(AppError::ForceMap)
             })
             .collect()
     }
@@ -231,19 +272,54 @@ pub enum App {
         /// No force beyond this distance (m).
         max_distance: f64,
     },
-    /// The intent another process sent (set by the loop before each frame).
+    /// The intent another process sent (set by the driver through
+    /// [`Application::set_intent`] before each batch of frames).
     External(Vector3<f64>),
+}
+
+/// An application: the tool's state in, the force it should feel out.
+///
+/// Implementations must be cheap (they run once per answered frame, 1 kHz) and must not block.
+/// What they return is not trusted: the pipeline zeroes a non-finite intent and caps its
+/// magnitude before the force law sees it.
+pub trait Application: Send {
+    /// The force the tool should feel (N, device frame).
+    fn force(&self, tool: &ToolState) -> Vector3<f64>;
+
+    /// Whether this application takes its intent from outside ([`Application::set_intent`]).
+    fn takes_intent(&self) -> bool {
+        false
+    }
+
+    /// The latest intent from outside (N); ignored by applications that compute their own.
+    fn set_intent(&mut self, _force: Vector3<f64>) {}
+}
+
+impl Application for App {
+    fn force(&self, tool: &ToolState) -> Vector3<f64> {
+        App::force(self, tool)
+    }
+
+    fn takes_intent(&self) -> bool {
+        matches!(self, Self::External(_))
+    }
+
+    fn set_intent(&mut self, force: Vector3<f64>) {
+        if let Self::External(f) = self {
+            *f = force;
+        }
+    }
 }
 
 impl App {
     /// Builds `kind` from its settings.
-    pub fn new(kind: AppKind, maps: &ForceMapSettings, damping: f64) -> Result<Self, String> {
+    pub fn new(kind: AppKind, maps: &ForceMapSettings, damping: f64) -> Result<Self, AppError> {
         Ok(match kind {
             AppKind::None => Self::None,
             AppKind::ForceMap | AppKind::Surface => Self::ForceMaps(maps.maps()?),
             AppKind::Drag => {
                 if !(damping.is_finite() && damping >= 0.0) {
-                    return Err(format!("--damping {damping}: must be ≥ 0 N·s/m"));
+                    return Err(AppError::Damping(damping));
                 }
                 Self::Drag {
                     damping,
@@ -311,7 +387,7 @@ mod tests {
         for k in AppKind::ALL {
             assert_eq!(k.name().parse::<AppKind>(), Ok(k));
         }
-        let e = "stir".parse::<AppKind>().unwrap_err();
+        let e = "stir".parse::<AppKind>().unwrap_err().to_string();
         assert!(e.contains("force-map") && e.contains("external"), "{e}");
     }
 
@@ -383,6 +459,21 @@ mod tests {
         assert_eq!(app.force(&tool), Vector3::zeros());
         assert!(App::new(AppKind::Drag, &s, -1.0).is_err());
         assert!(App::new(AppKind::Drag, &s, f64::NAN).is_err());
+    }
+
+    #[test]
+    fn external_takes_the_intent_it_is_given_and_others_ignore_it() {
+        let mut app =
+            App::new(AppKind::External, &ForceMapSettings::thesis_example(), 0.0).unwrap();
+        assert!(Application::takes_intent(&app));
+        let tool = tool_at(Vector3::z() * 0.06);
+        assert_eq!(Application::force(&app, &tool), Vector3::zeros());
+        Application::set_intent(&mut app, Vector3::new(0.1, 0.0, 0.0));
+        assert_eq!(Application::force(&app, &tool), Vector3::new(0.1, 0.0, 0.0));
+        let mut none = App::None;
+        assert!(!Application::takes_intent(&none));
+        Application::set_intent(&mut none, Vector3::x());
+        assert_eq!(Application::force(&none, &tool), Vector3::zeros());
     }
 
     #[test]
