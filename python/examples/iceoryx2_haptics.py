@@ -1,6 +1,6 @@
 """The `haptics` host's iceoryx2 topics from Python (the `iceoryx2` PyPI package, 0.10).
 
-Mirrors `crates/protocol/src/ipc.rs` exactly: each payload is a `ctypes.Structure` with the
+Mirrors `crates/haptics-ipc/src/payloads.rs` exactly: each payload is a `ctypes.Structure` with the
 same fields, order, sizes and iceoryx2 type name (`haptics::<Name>`), and `QOS` holds the
 quality of service every participant must open a service with (iceoryx2 refuses a
 participant whose type name, size, alignment or overflow behaviour differ).
@@ -238,7 +238,7 @@ class MagPenReferenceSample(_Payload):
 
 @dataclass(frozen=True)
 class Qos:
-    """A topic's iceoryx2 settings (see `protocol::ipc::Qos`)."""
+    """A topic's iceoryx2 settings (see `haptics_ipc::Qos`)."""
 
     safe_overflow: bool
     buffer: int
@@ -259,7 +259,7 @@ def _input(buffer: int, history: int) -> Qos:
     return Qos(safe_overflow=True, buffer=buffer, history=history, max_publishers=4)
 
 
-# topic below the root -> (payload type, QoS); the table of crates/protocol/src/ipc.rs.
+# topic below the root -> (payload type, QoS); the table of crates/haptics-ipc/src/payloads.rs.
 TOPICS: dict[str, tuple[type[_Payload], Qos]] = {
     "omni/frame": (OmniFrameSample, _stream(1024)),
     "omni/pose": (OmniPoseSample, _state(1024)),

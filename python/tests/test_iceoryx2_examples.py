@@ -1,7 +1,7 @@
 """The Python iceoryx2 examples against the Rust side of the `haptics` IPC topics.
 
 Python → Rust: `iceoryx2_send_intent.py` publishes intents that `haptics echo omni/intent`
-prints. Rust → Python: `ipc-bench --source` publishes poses through `host::ipc` that
+prints. Rust → Python: `ipc-bench --source` publishes poses through `haptics_ipc` that
 `iceoryx2_subscribe_pose.py` prints. Both binaries come from `cargo build -p host` (debug or
 release, the newer one); the tests that need them are skipped only when they are not built.
 """

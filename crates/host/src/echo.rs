@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::ZeroCopySend;
 use serde_json::{Value, json};
 
-use crate::ipc::*;
+use haptics_ipc::*;
 
 /// The arguments of `haptics echo`.
 #[derive(clap::Args, Debug, Clone)]

@@ -17,7 +17,6 @@ pub mod devices;
 pub mod digitizer;
 pub mod echo;
 pub mod flags;
-pub mod ipc;
 pub mod magpen;
 pub mod omni;
 pub mod record;

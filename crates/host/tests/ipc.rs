@@ -6,8 +6,8 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
+use haptics_ipc::*;
 use host::echo::Echo;
-use host::ipc::*;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Counts the allocations of threads that ask for it (so parallel tests do not interfere).

@@ -4,8 +4,8 @@
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use host::ipc::Bus;
-use protocol::ipc::{MagPenPlanSample, MagPenReferenceSample};
+use haptics_ipc::Bus;
+use haptics_ipc::{MagPenPlanSample, MagPenReferenceSample};
 
 #[test]
 fn the_plan_is_published_and_a_reference_from_another_process_takes_over() {

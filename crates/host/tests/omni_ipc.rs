@@ -4,8 +4,8 @@
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use host::ipc::{Bus, monotonic_ns};
-use protocol::ipc::{OmniIntentSample, OmniPoseSample};
+use haptics_ipc::{Bus, monotonic_ns};
+use haptics_ipc::{OmniIntentSample, OmniPoseSample};
 
 fn haptics() -> Command {
     Command::new(env!("CARGO_BIN_EXE_haptics"))

@@ -11,7 +11,6 @@
 //! | [`frame`] | one frame: [`encode`], [`decode`], [`decode_in_place`], their errors |
 //! | [`stream`] | [`StreamDecoder`]: bytes from a serial port in, messages out, resync after garbage |
 //! | [`handshake`] | [`ProtocolVersion`], [`accept_hello`] and the [`Handshake`] state machine |
-//! | [`ipc`] | the `#[repr(C)]` payloads of the host's iceoryx2 topics (`ZeroCopySend` with feature `zerocopy`) |
 //!
 //! # Frame layout
 //! ```text
@@ -48,7 +47,6 @@ pub mod device;
 pub mod frame;
 pub mod handshake;
 pub mod host;
-pub mod ipc;
 pub mod stream;
 
 pub use config::{Config, DeviceConfig, MagDataRate, MagPenConfig, MagRange, OmniConfig};

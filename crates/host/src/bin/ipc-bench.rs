@@ -1,6 +1,6 @@
 //! `ipc-bench`: publish → receive latency of the host's IPC path between two processes.
 //!
-//! This process publishes `OmniPoseSample`s on `ROOT/omni/pose` through `host::ipc` (the same
+//! This process publishes `OmniPoseSample`s on `ROOT/omni/pose` through `haptics_ipc` (the same
 //! publisher the Omni loop uses) at `--rate` Hz, each stamped with `CLOCK_MONOTONIC` just
 //! before the publish; a child process (this binary with `--receiver`) subscribes and takes
 //! `now − t_ns` on receipt. `CLOCK_MONOTONIC` is one clock for the whole machine, so the two
@@ -25,7 +25,7 @@ use std::process::{Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 
 use clap::{Parser, ValueEnum};
-use host::ipc::{Bus, IpcPayload, OmniPoseSample, monotonic_ns};
+use haptics_ipc::{Bus, IpcPayload, OmniPoseSample, monotonic_ns};
 use iceoryx2::prelude::*;
 use serde_json::json;
 
@@ -178,7 +178,7 @@ fn pose_for(i: u64) -> OmniPoseSample {
     OmniPoseSample {
         position: [i as f64 * 1e-6, 0.0, 0.02],
         axis: [0.0, 0.0, 1.0],
-        state: host::ipc::TRACK_TRACKING,
+        state: haptics_ipc::TRACK_TRACKING,
         t_ns: monotonic_ns(),
         ..OmniPoseSample::ZERO
     }

@@ -50,7 +50,7 @@ pub struct MagPenArgs {
     #[command(flatten)]
     pub run: crate::flags::RunArgs,
     /// Root of the IPC topics (`ROOT/magpen/pen`, …; references in on `ROOT/magpen/reference`).
-    #[arg(long, default_value = protocol::ipc::DEFAULT_ROOT)]
+    #[arg(long, default_value = haptics_ipc::DEFAULT_ROOT)]
     pub ipc_root: String,
     /// Publish nothing over IPC (and take no references).
     #[arg(long)]

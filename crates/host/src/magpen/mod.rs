@@ -88,7 +88,7 @@ pub enum HostError {
     /// The recording could not be created.
     Record(RecordError),
     /// The IPC topics could not be opened.
-    Ipc(crate::ipc::IpcError),
+    Ipc(haptics_ipc::IpcError),
     /// The serial port cannot be opened.
     Open(String, crate::serial::OpenError),
     /// The handshake with a serial board failed.
@@ -185,7 +185,7 @@ pub struct LoopStats {
     /// Samples the IPC topics could not deliver.
     pub ipc_dropped: u64,
     /// Every topic's counters at the end of the run (with IPC on).
-    pub ipc_counters: Option<crate::ipc::MagPenCounters>,
+    pub ipc_counters: Option<haptics_ipc::MagPenCounters>,
 }
 
 /// Percentile of a copy (the stats keep their order).
@@ -261,7 +261,7 @@ struct Publishing {
 }
 
 impl Publishing {
-    fn check(&mut self, r: Result<u64, crate::ipc::IpcError>) {
+    fn check(&mut self, r: Result<u64, haptics_ipc::IpcError>) {
         if let Err(e) = r {
             self.error.get_or_insert_with(|| e.to_string());
         }
@@ -307,9 +307,9 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
     // command at least every 50 ms (its watchdog).
     let topics = match &options.ipc_root {
         Some(root) => Some(
-            crate::ipc::Bus::new(root)
+            haptics_ipc::Bus::new(root)
                 .and_then(|b| {
-                    let t = crate::ipc::MagPenTopics::open(&b)?;
+                    let t = haptics_ipc::MagPenTopics::open(&b)?;
                     Ok((b, t))
                 })
                 .map_err(HostError::Ipc)?,
@@ -407,8 +407,8 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
             // The sample's own time: now minus its age on the source's clock.
             let age_ns = pen_now_us.saturating_sub(r.time_us) * 1_000;
             if let Some((_, topics, pubs)) = topics.as_mut() {
-                let mut m = protocol::ipc::MagPenPenSample::ZERO;
-                m.t_ns = crate::ipc::monotonic_ns().saturating_sub(age_ns);
+                let mut m = haptics_ipc::MagPenPenSample::ZERO;
+                m.t_ns = haptics_ipc::monotonic_ns().saturating_sub(age_ns);
                 m.position = [p.x, p.y];
                 let (fp, fv) = stroke
                     .as_ref()
@@ -514,9 +514,9 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
             stats.solve_failures += u64::from(info.failed);
             if let Some((_, topics, pubs)) = topics.as_mut() {
                 controller.plan(&mut plan_stages);
-                let mut m = protocol::ipc::MagPenPlanSample::ZERO;
-                m.t_ns = crate::ipc::monotonic_ns();
-                let n = plan_stages.len().min(protocol::ipc::PLAN_MAX);
+                let mut m = haptics_ipc::MagPenPlanSample::ZERO;
+                m.t_ns = haptics_ipc::monotonic_ns();
+                let n = plan_stages.len().min(haptics_ipc::PLAN_MAX);
                 for (k, st) in plan_stages.iter().take(n).enumerate() {
                     m.magnet[k] = [st.magnet.x, st.magnet.y];
                     m.pen[k] = [st.pen.x, st.pen.y];
@@ -548,8 +548,8 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
         let compute_ms = compute.as_secs_f64() * 1e3;
         let live_s = (live + s.started.elapsed()).as_secs_f64().max(1e-9);
         if let Some((bus, topics, pubs)) = topics.as_mut() {
-            let mut m = protocol::ipc::MagPenCommandSample::ZERO;
-            m.t_ns = crate::ipc::monotonic_ns();
+            let mut m = haptics_ipc::MagPenCommandSample::ZERO;
+            m.t_ns = haptics_ipc::monotonic_ns();
             m.stage_position = [command.position.x, command.position.y];
             m.stage_velocity = [command.velocity.x, command.velocity.y];
             m.intensity = command.intensity;
@@ -557,7 +557,7 @@ pub fn run<B: MagPenBoard, P: PenSource<B>>(
             m.planned = u8::from(planning);
             pubs.check(topics.publish_command(&m));
             if stats.control_steps % 50 == 0 {
-                let mut st = protocol::ipc::MagPenStatusSample::ZERO;
+                let mut st = haptics_ipc::MagPenStatusSample::ZERO;
                 st.t_ns = m.t_ns;
                 st.loop_hz = stats.control_steps as f64 / live_s;
                 st.plan_hz = stats.plans as f64 / live_s;

@@ -136,7 +136,7 @@ impl<B> PenSource<B> for TabletPen {
     }
 
     fn now_us(&self, _board: &B) -> u64 {
-        crate::ipc::monotonic_ns() / 1_000
+        haptics_ipc::monotonic_ns() / 1_000
     }
 }
 

@@ -66,7 +66,7 @@ pub struct OmniArgs {
     #[arg(long, default_value_t = 0.0)]
     pub reconnect: f64,
     /// Root of the IPC topics (`ROOT/omni/pose`, …).
-    #[arg(long, default_value = protocol::ipc::DEFAULT_ROOT)]
+    #[arg(long, default_value = haptics_ipc::DEFAULT_ROOT)]
     pub ipc_root: String,
     /// Publish nothing over IPC (and take no intents).
     #[arg(long)]
@@ -227,8 +227,8 @@ pub fn run_cli(args: &OmniArgs, stop: &AtomicBool) -> Outcome {
     let topics = if args.no_ipc {
         None
     } else {
-        match crate::ipc::Bus::new(&args.ipc_root).and_then(|b| {
-            let t = crate::ipc::OmniTopics::open(&b)?;
+        match haptics_ipc::Bus::new(&args.ipc_root).and_then(|b| {
+            let t = haptics_ipc::OmniTopics::open(&b)?;
             Ok((b, t))
         }) {
             Ok((bus, t)) => Some((bus, RefCell::new(t))),
@@ -391,7 +391,7 @@ pub struct ReplayArgs {
     #[arg(long, default_value = "none")]
     pub app: AppKind,
     /// Root of the IPC topics the replay publishes on.
-    #[arg(long, default_value = protocol::ipc::DEFAULT_ROOT)]
+    #[arg(long, default_value = haptics_ipc::DEFAULT_ROOT)]
     pub ipc_root: String,
     /// Write one row per frame (re-tracked pose, force, currents) to this CSV file.
     #[arg(long)]

@@ -4,11 +4,11 @@
 
 use std::cell::RefCell;
 
+use haptics_ipc::{OmniCommandSample, OmniFrameSample, OmniPoseSample, OmniStatusSample};
 use nalgebra::Vector3;
-use protocol::ipc::{OmniCommandSample, OmniFrameSample, OmniPoseSample, OmniStatusSample};
 
 use super::{FrameOutcome, OmniStats, Sink};
-use crate::ipc::{Bus, OmniTopics, monotonic_ns};
+use haptics_ipc::{Bus, OmniTopics, monotonic_ns};
 
 /// Publishes the loop on the bus. Shared (`RefCell`) with the intent reader.
 pub struct Publish<'a> {
@@ -30,7 +30,7 @@ impl<'a> Publish<'a> {
         }
     }
 
-    fn check(&mut self, r: Result<u64, crate::ipc::IpcError>) {
+    fn check(&mut self, r: Result<u64, haptics_ipc::IpcError>) {
         if let Err(e) = r {
             // Counted by the publisher; the first error is kept for the summary.
             self.error.get_or_insert_with(|| e.to_string());

@@ -198,7 +198,7 @@ impl ServedMagPen {
         };
         let touch = self.state == Participant::Drawing;
         // Simulated time → the host's monotonic clock: now minus the sample's age.
-        let mono_now_us = crate::ipc::monotonic_ns() / 1_000;
+        let mono_now_us = haptics_ipc::monotonic_ns() / 1_000;
         for s in &self.samples {
             let raw = |v: f64, k: usize| {
                 (v * UNITS_PER_M)

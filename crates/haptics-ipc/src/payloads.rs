@@ -34,18 +34,20 @@
 //! * Frames: the Omni device frame has its origin at the electromagnet centre, z up; the
 //!   MagPen frame is the drawing plane (x, y in metres, the stage's origin).
 //!
-//! With the `zerocopy` feature every payload derives iceoryx2's `ZeroCopySend` (the trait of
-//! `iceoryx2-bb-elementary-traits`, the one `iceoryx2` re-exports). Without it the types exist
-//! all the same (the firmware can build them), they are only not marked for iceoryx2.
+//! Every payload derives iceoryx2's `ZeroCopySend` (the trait of
+//! `iceoryx2-bb-elementary-traits`, the one `iceoryx2` re-exports).
+//!
+//! The status codes (`OmniPoseSample::state`, `OmniCommandSample::status`) are not defined
+//! here: they are `omni_control`'s [`ForceOutcome`] and [`TrackStatus`] codes, re-exported as
+//! the `TRACK_*` and `FORCE_*` constants for subscribers that read raw bytes.
 
-#[cfg(feature = "zerocopy")]
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 // The derive names the bare trait.
-#[cfg(feature = "zerocopy")]
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+use omni_control::{ForceOutcome, TrackStatus};
 
-use crate::device::OmniFrame;
-use crate::{COIL_COUNT, MAGNETOMETER_COUNT, STAGE_AXES};
+use protocol::device::OmniFrame;
+use protocol::{COIL_COUNT, MAGNETOMETER_COUNT, STAGE_AXES};
 
 /// Stages of a [`MagPenPlanSample`] (the MPCC horizon is shorter; unused stages are zero).
 pub const PLAN_MAX: usize = 32;
@@ -188,12 +190,8 @@ pub const TOPICS: [&str; 10] = [
 
 /// `omni/frame`: one sensor frame as the host received it, in SI units. A stream (every frame,
 /// for recorders and offline tracking), at the magnetometer rate (1 kHz).
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(
-    feature = "zerocopy",
-    derive(ZeroCopySend),
-    type_name("haptics::OmniFrameSample")
-)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("haptics::OmniFrameSample")]
 #[repr(C)]
 pub struct OmniFrameSample {
     /// Topic sequence number (stamped by the publisher, +1 per sample).
@@ -263,21 +261,17 @@ impl OmniFrameSample {
 }
 
 /// `OmniPoseSample::state`: no tool found.
-pub const TRACK_LOST: u8 = 0;
+pub const TRACK_LOST: u8 = TrackStatus::Lost.code();
 /// `OmniPoseSample::state`: just found by the global search, not yet confirmed.
-pub const TRACK_ACQUIRED: u8 = 1;
+pub const TRACK_ACQUIRED: u8 = TrackStatus::Acquired.code();
 /// `OmniPoseSample::state`: tracking, the fit agrees with the filter.
-pub const TRACK_TRACKING: u8 = 2;
+pub const TRACK_TRACKING: u8 = TrackStatus::Tracking.code();
 /// `OmniPoseSample::state`: the fit failed this frame; the filter's prediction is published.
-pub const TRACK_COASTING: u8 = 3;
+pub const TRACK_COASTING: u8 = TrackStatus::Coasting.code();
 
 /// `omni/pose`: the tracked tool, one per sensor frame (1 kHz). A state topic.
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(
-    feature = "zerocopy",
-    derive(ZeroCopySend),
-    type_name("haptics::OmniPoseSample")
-)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("haptics::OmniPoseSample")]
 #[repr(C)]
 pub struct OmniPoseSample {
     /// Topic sequence number.
@@ -322,23 +316,19 @@ impl OmniPoseSample {
 }
 
 /// `OmniCommandSample::status`: the requested force is produced.
-pub const FORCE_REACHED: u8 = 0;
+pub const FORCE_REACHED: u8 = ForceOutcome::Reached.code();
 /// `OmniCommandSample::status`: scaled down to the coil current limit (same direction).
-pub const FORCE_CURRENT_LIMITED: u8 = 1;
+pub const FORCE_CURRENT_LIMITED: u8 = ForceOutcome::CurrentLimited.code();
 /// `OmniCommandSample::status`: scaled down by the thermal limiter.
-pub const FORCE_THERMAL_LIMITED: u8 = 2;
+pub const FORCE_THERMAL_LIMITED: u8 = ForceOutcome::ThermalLimited.code();
 /// `OmniCommandSample::status`: not producible at this tool pose; the closest force is sent.
-pub const FORCE_UNREACHABLE: u8 = 3;
+pub const FORCE_UNREACHABLE: u8 = ForceOutcome::Unreachable.code();
 /// `OmniCommandSample::status`: the safe state (zero currents: no tool, a fault, shutdown).
-pub const FORCE_SAFE: u8 = 4;
+pub const FORCE_SAFE: u8 = ForceOutcome::Zero.code();
 
 /// `omni/command`: what the host sent to the coils, one per control tick (1 kHz). A stream.
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(
-    feature = "zerocopy",
-    derive(ZeroCopySend),
-    type_name("haptics::OmniCommandSample")
-)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("haptics::OmniCommandSample")]
 #[repr(C)]
 pub struct OmniCommandSample {
     /// Topic sequence number.
@@ -378,12 +368,8 @@ impl OmniCommandSample {
 }
 
 /// `omni/status`: the loop's health, at the status period (about 1 Hz). A state topic.
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(
-    feature = "zerocopy",
-    derive(ZeroCopySend),
-    type_name("haptics::OmniStatusSample")
-)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("haptics::OmniStatusSample")]
 #[repr(C)]
 pub struct OmniStatusSample {
     /// Topic sequence number.
@@ -436,12 +422,8 @@ impl OmniStatusSample {
 
 /// `omni/intent` (input): the force another process wants on the tool. The host applies the
 /// newest valid intent until it is `timeout_ms` old (by the host's receive time), then zero.
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(
-    feature = "zerocopy",
-    derive(ZeroCopySend),
-    type_name("haptics::OmniIntentSample")
-)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("haptics::OmniIntentSample")]
 #[repr(C)]
 pub struct OmniIntentSample {
     /// The sender's sequence number (+1 per sample; the host counts gaps as missed).
@@ -525,12 +507,8 @@ impl core::error::Error for InvalidIntent {}
 // ---------------------------------------------------------------------------------------------
 
 /// `magpen/pen`: one digitizer sample and the filter's estimate (500 Hz). A stream.
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(
-    feature = "zerocopy",
-    derive(ZeroCopySend),
-    type_name("haptics::MagPenPenSample")
-)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("haptics::MagPenPenSample")]
 #[repr(C)]
 pub struct MagPenPenSample {
     /// Topic sequence number.
@@ -563,12 +541,8 @@ impl MagPenPenSample {
 }
 
 /// `magpen/plan`: the MPCC's horizon, one per plan (100 Hz). A state topic.
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(
-    feature = "zerocopy",
-    derive(ZeroCopySend),
-    type_name("haptics::MagPenPlanSample")
-)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("haptics::MagPenPlanSample")]
 #[repr(C)]
 pub struct MagPenPlanSample {
     /// Topic sequence number.
@@ -616,12 +590,8 @@ impl MagPenPlanSample {
 }
 
 /// `magpen/command`: the set-point sent to the stage, one per control tick (500 Hz). A stream.
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(
-    feature = "zerocopy",
-    derive(ZeroCopySend),
-    type_name("haptics::MagPenCommandSample")
-)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("haptics::MagPenCommandSample")]
 #[repr(C)]
 pub struct MagPenCommandSample {
     /// Topic sequence number.
@@ -657,12 +627,8 @@ impl MagPenCommandSample {
 }
 
 /// `magpen/status`: the loop's health, at the status period (about 1 Hz). A state topic.
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(
-    feature = "zerocopy",
-    derive(ZeroCopySend),
-    type_name("haptics::MagPenStatusSample")
-)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("haptics::MagPenStatusSample")]
 #[repr(C)]
 pub struct MagPenStatusSample {
     /// Topic sequence number.
@@ -711,12 +677,8 @@ impl MagPenStatusSample {
 
 /// `magpen/reference` (input): a reference path for the MPCC to guide along. The host takes
 /// the newest valid one.
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(
-    feature = "zerocopy",
-    derive(ZeroCopySend),
-    type_name("haptics::MagPenReferenceSample")
-)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("haptics::MagPenReferenceSample")]
 #[repr(C)]
 pub struct MagPenReferenceSample {
     /// The sender's sequence number.
@@ -958,7 +920,6 @@ mod tests {
         const { assert!(OmniPoseSample::QOS.safe_overflow && !OmniFrameSample::QOS.safe_overflow) };
     }
 
-    #[cfg(feature = "zerocopy")]
     #[test]
     fn zero_copy_type_names_equal_the_declared_ones() {
         fn name<T: ZeroCopySend>() -> &'static str {
@@ -1068,8 +1029,8 @@ mod tests {
 
     #[test]
     fn device_frames_convert_to_tesla() {
-        use crate::config::MagRange;
-        use crate::device::{CoilSample, OverflowFlags};
+        use protocol::config::MagRange;
+        use protocol::device::{CoilSample, OverflowFlags};
         let mut frame = OmniFrame {
             seq: 41,
             timestamp_us: 1234,

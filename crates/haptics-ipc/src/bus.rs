@@ -2,9 +2,8 @@
 //! memory for other processes, and the two inputs other processes send the host.
 //!
 //! ```no_run
-//! # fn main() -> Result<(), host::ipc::IpcError> {
-//! use host::ipc::{Bus, OmniTopics, monotonic_ns};
-//! use protocol::ipc::OmniPoseSample;
+//! # fn main() -> Result<(), haptics_ipc::IpcError> {
+//! use haptics_ipc::{Bus, OmniPoseSample, OmniTopics, monotonic_ns};
 //! let bus = Bus::new("haptics")?;              // one iceoryx2 node per process
 //! let mut omni = OmniTopics::open(&bus)?;      // haptics/omni/{frame,pose,command,status,intent}
 //! // once per frame, in the loop:
@@ -14,7 +13,7 @@
 //! # let _ = force; Ok(()) }
 //! ```
 //!
-//! # Quality of service (see `protocol::ipc::Qos` and the host README)
+//! # Quality of service (see [`Qos`] and the host README)
 //! * **Streams** (`omni/frame`, `omni/command`, `magpen/pen`, `magpen/command`): the service
 //!   never overwrites (`enable_safe_overflow(false)`); each subscriber buffers about one second
 //!   of samples (1024 at 1 kHz). When a subscriber's buffer is full, the publisher retries for at most
@@ -49,7 +48,7 @@ use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateE
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use iceoryx2::service::service_name::ServiceNameError;
 
-pub use protocol::ipc::*;
+use crate::payloads::*;
 
 /// The iceoryx2 service type of every port here (shared memory between processes; ports are
 /// `Send`).
@@ -68,9 +67,10 @@ pub fn monotonic_ns() -> u64 {
 
 /// Everything that can go wrong on the bus. Creation errors name the service; hot-path errors
 /// name the topic without allocating.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum IpcError {
     /// The root is not usable in a service name.
+    #[error("IPC root {root:?}: {reason}")]
     BadRoot {
         /// The root given.
         root: String,
@@ -78,6 +78,7 @@ pub enum IpcError {
         reason: &'static str,
     },
     /// iceoryx2 rejected a service name.
+    #[error("service name {name:?}: {error}")]
     ServiceName {
         /// The full name.
         name: String,
@@ -85,9 +86,13 @@ pub enum IpcError {
         error: ServiceNameError,
     },
     /// The node could not be created (shared memory, permissions).
+    #[error("cannot create the iceoryx2 node: {0}")]
     Node(NodeCreationFailure),
     /// The service could not be opened or created — typically another participant opened it
     /// with another payload type or QoS.
+    #[error(
+        "cannot open service {name:?}: {error} (another participant may use another payload type or QoS)"
+    )]
     Service {
         /// The full service name.
         name: String,
@@ -95,6 +100,7 @@ pub enum IpcError {
         error: PublishSubscribeOpenOrCreateError,
     },
     /// A publisher port could not be created (e.g. the service's publisher limit).
+    #[error("cannot create a publisher on {name:?}: {error}")]
     Publisher {
         /// The full service name.
         name: String,
@@ -102,6 +108,7 @@ pub enum IpcError {
         error: PublisherCreateError,
     },
     /// A subscriber port could not be created (e.g. the service's subscriber limit).
+    #[error("cannot create a subscriber on {name:?}: {error}")]
     Subscriber {
         /// The full service name.
         name: String,
@@ -109,6 +116,7 @@ pub enum IpcError {
         error: SubscriberCreateError,
     },
     /// No sample could be loaned (counted in [`PublisherCounters::failed`]).
+    #[error("{topic}: no sample to loan: {error}")]
     Loan {
         /// The topic below the root.
         topic: &'static str,
@@ -116,6 +124,7 @@ pub enum IpcError {
         error: LoanError,
     },
     /// A loaned sample could not be sent (counted in [`PublisherCounters::failed`]).
+    #[error("{topic}: send failed: {error}")]
     Send {
         /// The topic below the root.
         topic: &'static str,
@@ -123,6 +132,7 @@ pub enum IpcError {
         error: SendError,
     },
     /// Receiving failed.
+    #[error("{topic}: receive failed: {error}")]
     Receive {
         /// The topic below the root.
         topic: &'static str,
@@ -130,31 +140,6 @@ pub enum IpcError {
         error: ReceiveError,
     },
 }
-
-impl fmt::Display for IpcError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Self::BadRoot { root, reason } => write!(f, "IPC root {root:?}: {reason}"),
-            Self::ServiceName { name, error } => write!(f, "service name {name:?}: {error}"),
-            Self::Node(e) => write!(f, "cannot create the iceoryx2 node: {e}"),
-            Self::Service { name, error } => write!(
-                f,
-                "cannot open service {name:?}: {error} (another participant may use another payload type or QoS)"
-            ),
-            Self::Publisher { name, error } => {
-                write!(f, "cannot create a publisher on {name:?}: {error}")
-            }
-            Self::Subscriber { name, error } => {
-                write!(f, "cannot create a subscriber on {name:?}: {error}")
-            }
-            Self::Loan { topic, error } => write!(f, "{topic}: no sample to loan: {error}"),
-            Self::Send { topic, error } => write!(f, "{topic}: send failed: {error}"),
-            Self::Receive { topic, error } => write!(f, "{topic}: receive failed: {error}"),
-        }
-    }
-}
-
-impl std::error::Error for IpcError {}
 
 /// How a [`Bus`] is set up.
 #[derive(Clone, Debug, PartialEq, Eq)]
