@@ -94,12 +94,10 @@ RULES: tuple[Rule, ...] = (
 )
 # fmt: on
 
-#: Forbidden edges known on `main` and being repaired (issue 16: mpcc is being split into mpcc
-#: and magpen-lab). Each is printed as a warning on every run instead of failing. Whoever lands
-#: the repair empties this set; an entry no longer needed is reported as stale.
-KNOWN_UNTIL_FIXED: frozenset[tuple[str, str]] = frozenset(
-    {("mpcc", "sim"), ("mpcc", "firmware"), ("mpcc", "protocol")}
-)
+#: Forbidden edges known on `main` and being repaired: each is printed as a warning on every run
+#: instead of failing, and an entry no longer needed is reported as stale. Empty: the mpcc split
+#: (issue 16) removed the last ones. Add an edge here only with the issue that removes it.
+KNOWN_UNTIL_FIXED: frozenset[tuple[str, str]] = frozenset()
 
 
 @dataclass(frozen=True)
@@ -294,8 +292,8 @@ def fake_metadata(deps: dict[str, list[tuple]]) -> dict:
 
 N, B, D = NORMAL, BUILD, DEV
 
-#: today's `main`
-CURRENT = {
+#: `main` before the mpcc split (2026-12-22): mpcc reached the simulator, firmware and protocol
+BEFORE_SPLIT = {
     "magnetics": [("magnetics", D)],
     "protocol": [("protocol", D)],
     "omni-track": [("magnetics", N)],
@@ -338,6 +336,10 @@ TARGET = {
 }
 
 
+#: the edges the split removed, as a known-edges set (tests the tolerance mechanism)
+MPCC_EDGES = frozenset({("mpcc", "sim"), ("mpcc", "firmware"), ("mpcc", "protocol")})
+
+
 def with_edges(graph: dict, *extra: tuple) -> dict:
     g = {k: list(v) for k, v in graph.items()}
     for src, *dep in extra:
@@ -347,10 +349,16 @@ def with_edges(graph: dict, *extra: tuple) -> dict:
 
 #: (name, graph, known, expected exit status, edges the output must name)
 SELF_TESTS: tuple[tuple[str, dict, frozenset, int, tuple[str, ...]], ...] = (
-    ("today's graph, known edges tolerated", CURRENT, KNOWN_UNTIL_FIXED, 0, ()),
     (
-        "today's graph, nothing tolerated",
-        CURRENT,
+        "the graph before the split, its edges tolerated",
+        BEFORE_SPLIT,
+        MPCC_EDGES,
+        0,
+        (),
+    ),
+    (
+        "the graph before the split, nothing tolerated",
+        BEFORE_SPLIT,
         frozenset(),
         1,
         ("mpcc -> sim", "mpcc -> firmware", "mpcc -> protocol"),
@@ -427,7 +435,7 @@ SELF_TESTS: tuple[tuple[str, dict, frozenset, int, tuple[str, ...]], ...] = (
     ),
     (
         "crates not there yet",
-        CURRENT | {"mpcc": [("magnetics", N)]},
+        BEFORE_SPLIT | {"mpcc": [("magnetics", N)]},
         frozenset(),
         0,
         (),

@@ -49,11 +49,11 @@ def test_a_forbidden_edge_is_named_with_its_rule() -> None:
 
 
 def test_known_edges_warn_and_stale_entries_are_reported() -> None:
-    status, text = run(check_deps.CURRENT, check_deps.KNOWN_UNTIL_FIXED)
+    status, text = run(check_deps.BEFORE_SPLIT, check_deps.MPCC_EDGES)
     assert status == 0
     assert "warning: known forbidden edge (KNOWN_UNTIL_FIXED): mpcc -> sim" in text
-    fixed = check_deps.CURRENT | {"mpcc": [("magnetics", "normal")]}
-    status, text = run(fixed, check_deps.KNOWN_UNTIL_FIXED)
+    fixed = check_deps.BEFORE_SPLIT | {"mpcc": [("magnetics", "normal")]}
+    status, text = run(fixed, check_deps.MPCC_EDGES)
     assert status == 0
     assert "KNOWN_UNTIL_FIXED lists mpcc -> sim, which is fixed: remove it" in text
 

@@ -4,16 +4,11 @@
 
 use std::cell::RefCell;
 
+use haptics_ipc::{OmniCommandSample, OmniFrameSample, OmniPoseSample, OmniStatusSample};
 use nalgebra::Vector3;
-use omni_track::Status as TrackStatus;
-use protocol::ipc::{
-    FORCE_CURRENT_LIMITED, FORCE_REACHED, FORCE_SAFE, FORCE_THERMAL_LIMITED, FORCE_UNREACHABLE,
-    OmniCommandSample, OmniFrameSample, OmniPoseSample, OmniStatusSample, TRACK_ACQUIRED,
-    TRACK_COASTING, TRACK_LOST, TRACK_TRACKING,
-};
 
 use super::{FrameOutcome, OmniStats, Sink};
-use crate::ipc::{Bus, OmniTopics, monotonic_ns};
+use haptics_ipc::{Bus, OmniTopics, monotonic_ns};
 
 /// Publishes the loop on the bus. Shared (`RefCell`) with the intent reader.
 pub struct Publish<'a> {
@@ -35,31 +30,11 @@ impl<'a> Publish<'a> {
         }
     }
 
-    fn check(&mut self, r: Result<u64, crate::ipc::IpcError>) {
+    fn check(&mut self, r: Result<u64, haptics_ipc::IpcError>) {
         if let Err(e) = r {
             // Counted by the publisher; the first error is kept for the summary.
             self.error.get_or_insert_with(|| e.to_string());
         }
-    }
-}
-
-/// Our force-law outcome index (see `OmniStats::force_status`) as the topic's code.
-fn force_code(index: usize) -> u8 {
-    match index {
-        0 => FORCE_REACHED,
-        1 => FORCE_CURRENT_LIMITED,
-        2 => FORCE_UNREACHABLE,
-        3 => FORCE_THERMAL_LIMITED,
-        _ => FORCE_SAFE,
-    }
-}
-
-fn track_code(status: TrackStatus) -> u8 {
-    match status {
-        TrackStatus::Tracking => TRACK_TRACKING,
-        TrackStatus::Acquired => TRACK_ACQUIRED,
-        TrackStatus::Coasting => TRACK_COASTING,
-        TrackStatus::Lost => TRACK_LOST,
     }
 }
 
@@ -84,7 +59,7 @@ impl Sink for Publish<'_> {
         pose.velocity = [o.velocity.x, o.velocity.y, o.velocity.z];
         pose.frame_seq = o.frame.seq;
         pose.iterations = u32::try_from(o.iterations).unwrap_or(u32::MAX);
-        pose.state = track_code(o.status);
+        pose.state = o.status.code();
         let topics = self.topics;
         let mut t = topics.borrow_mut();
         let r = t.publish_frame(&frame);
@@ -98,7 +73,7 @@ impl Sink for Publish<'_> {
             c.force_commanded = v3(o.force_commanded);
             c.currents = o.currents;
             c.frame_seq = o.frame.seq;
-            c.status = force_code(o.force_status);
+            c.status = o.force_status.code();
             t.publish_command(&c)
         });
         drop(t);
