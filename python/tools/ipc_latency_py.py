@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -36,13 +37,19 @@ from iceoryx2_haptics import (
 
 
 def percentiles_us(ns: list[int]) -> dict[str, float | int | None]:
-    """p50 / p99 / p99.9 / max of `ns` in µs (nearest rank)."""
+    """p50 / p99 / p99.9 / max of `ns` in µs.
+
+    The workspace's one percentile definition (`mpcc::metrics::percentile`, NumPy's default):
+    linear interpolation between the closest ranks, rank = p·(n − 1) on the sorted values.
+    """
     s = sorted(ns)
     if not s:
         return {"n": 0, "p50": None, "p99": None, "p99_9": None, "max": None}
 
     def q(p: float) -> float:
-        return s[round((len(s) - 1) * p)] / 1e3
+        rank = p * (len(s) - 1)
+        lo, hi = math.floor(rank), math.ceil(rank)
+        return (s[lo] + (rank - lo) * (s[hi] - s[lo])) / 1e3
 
     return {
         "n": len(s),

@@ -77,19 +77,26 @@ impl Histogram {
         }
     }
 
-    /// The `p`-th percentile (`p` in [0, 100]): the centre of the bucket holding it, or the
-    /// maximum when it lies beyond the ceiling; 0 when empty.
+    /// The `p`-th percentile (`p` in [0, 100]) by the workspace's one definition
+    /// ([`mpcc::metrics::percentile`]: linear interpolation between the closest ranks, rank
+    /// `p/100·(n − 1)`), each rank's value being the centre of its bucket (or the maximum,
+    /// beyond the ceiling): exact to one bucket. 0 when empty.
     pub fn percentile(&self, p: f64) -> f64 {
         if self.count == 0 {
             return 0.0;
         }
-        let rank = ((p.clamp(0.0, 100.0) / 100.0) * self.count as f64)
-            .ceil()
-            .max(1.0) as u64;
+        let rank = p.clamp(0.0, 100.0) / 100.0 * (self.count - 1) as f64;
+        let (lo, hi) = (rank.floor() as u64, rank.ceil() as u64);
+        let (a, b) = (self.value_at(lo), self.value_at(hi));
+        a + (rank - lo as f64) * (b - a)
+    }
+
+    /// The value of 0-based rank `rank` among the recorded values, to one bucket.
+    fn value_at(&self, rank: u64) -> f64 {
         let mut seen = 0u64;
         for (i, &b) in self.buckets.iter().enumerate() {
             seen += u64::from(b);
-            if seen >= rank {
+            if seen > rank {
                 return ((i as f64 + 0.5) * self.resolution).min(self.max);
             }
         }
@@ -130,12 +137,37 @@ mod tests {
     }
 
     #[test]
+    fn the_definition_is_the_workspace_one_to_a_bucket() {
+        // Deterministic, unevenly spread values (a xorshift stream).
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut values = Vec::new();
+        let mut h = Histogram::new(1e-6, 0.1);
+        for _ in 0..2_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let v = (x % 30_000) as f64 * 1e-6 * ((x >> 40) % 3 + 1) as f64;
+            values.push(v);
+            h.record(v);
+        }
+        for p in [0.0, 10.0, 50.0, 90.0, 99.0, 99.9, 100.0] {
+            let exact = mpcc::metrics::percentile(&mut values.clone(), p);
+            assert!(
+                (h.percentile(p) - exact).abs() <= 1e-6,
+                "p{p}: {} vs {exact}",
+                h.percentile(p)
+            );
+        }
+    }
+
+    #[test]
     fn values_past_the_ceiling_report_the_maximum() {
         let mut h = Histogram::new(1e-3, 1.0);
         h.record(0.5);
         h.record(7.0);
         assert_eq!(h.percentile(100.0), 7.0);
-        assert!((h.percentile(50.0) - 0.5005).abs() < 1e-9);
+        assert!((h.percentile(0.0) - 0.5005).abs() < 1e-9);
+        assert!((h.percentile(50.0) - (0.5005 + 7.0) / 2.0).abs() < 1e-9);
         assert_eq!(Histogram::new(1.0, 1.0).percentile(50.0), 0.0);
     }
 }

@@ -8,6 +8,7 @@
 //! | [`magnet`] | the moment of a permanent magnet from its residual flux, volume and axis | Eq. "mpBold" |
 //! | [`pen`] | MagPen's in-plane actuation force `F_a = α F0 f0(d)` and the tilt term `f1(d)` | Eq. "Fa", "F0", appendix "Angle-aware dipole-dipole model" |
 //! | [`sphere`] | the spherical three-coil electromagnet: calibration `m_e = C·I`, the Omni-v1 force map, the Omni-v2 force law | Fig. "Algorithm to calculate desired forces", Eq. "force_me" |
+//! | [`kalman`] | the constant-velocity Kalman filter of a tracked point (the Omni's tool in 3D, MagPen's pen in 2D) | ch. MagPen, "standard linear Kalman filter" |
 //! | [`coil`] | copper resistance vs temperature, the first-order thermal model, the duty law and resistance estimate, the thermal power limiter | Eq. "control-law", section "Evaluation of EM heating" |
 //!
 //! # Conventions
@@ -25,6 +26,7 @@
 
 pub mod coil;
 pub mod dipole;
+pub mod kalman;
 pub mod magnet;
 pub mod pen;
 pub mod sphere;

@@ -5,7 +5,12 @@
 //! `q` (m²/s³): `F = [[1, τ], [0, 1]]`, `Q = q [[τ³/3, τ²/2], [τ²/2, τ]]`; the digitizer
 //! measures `p` with variance `r`. The horizon prediction is `p̂ + v̂ (t − t_now)`.
 
-use nalgebra::{Matrix2, Vector2};
+use magnetics::kalman::ConstantVelocity;
+use nalgebra::Vector2;
+
+/// Velocity variance a (re)started filter assumes ((m/s)²): a hand at rest or moving at up to
+/// ~0.2 m/s.
+const START_VELOCITY_VARIANCE: f64 = 0.05;
 
 /// Filter tuning.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -30,18 +35,12 @@ impl Default for PenFilterConfig {
     }
 }
 
-/// One axis: mean `[p, v]` and covariance.
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct Axis {
-    mean: Vector2<f64>,
-    cov: Matrix2<f64>,
-}
-
-/// The pen filter.
+/// The pen filter: [`magnetics::kalman::ConstantVelocity`] in 2D with the digitizer's noise,
+/// restarted after a gap.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PenFilter {
     config: PenFilterConfig,
-    axes: Option<[Axis; 2]>,
+    filter: ConstantVelocity<f64, 2>,
     time: f64,
 }
 
@@ -50,14 +49,14 @@ impl PenFilter {
     pub fn new(config: PenFilterConfig) -> Self {
         Self {
             config,
-            axes: None,
+            filter: ConstantVelocity::new(config.acceleration_density),
             time: 0.0,
         }
     }
 
     /// Whether the filter has seen the pen.
     pub fn is_initialised(&self) -> bool {
-        self.axes.is_some()
+        self.filter.is_initialised()
     }
 
     /// Time of the last update (s).
@@ -71,44 +70,16 @@ impl PenFilter {
         if !(time.is_finite() && position.x.is_finite() && position.y.is_finite()) {
             return false;
         }
-        let r = self.config.measurement_sigma.powi(2);
-        let restart = |p: f64| Axis {
-            mean: Vector2::new(p, 0.0),
-            cov: Matrix2::new(r, 0.0, 0.0, 0.05),
-        };
-        let Some(axes) = self.axes.as_mut() else {
-            self.axes = Some([restart(position.x), restart(position.y)]);
-            self.time = time;
-            return true;
-        };
+        let r = Vector2::repeat(self.config.measurement_sigma.powi(2));
         let tau = time - self.time;
-        if tau < 0.0 {
+        if self.filter.is_initialised() && tau < 0.0 {
             return false;
         }
-        if tau > self.config.max_gap {
-            *axes = [restart(position.x), restart(position.y)];
-            self.time = time;
-            return true;
-        }
-        let q = self.config.acceleration_density;
-        let f = Matrix2::new(1.0, tau, 0.0, 1.0);
-        let qm = Matrix2::new(
-            q * tau.powi(3) / 3.0,
-            q * tau * tau / 2.0,
-            q * tau * tau / 2.0,
-            q * tau,
-        );
-        for (axis, z) in axes.iter_mut().zip([position.x, position.y]) {
-            let mean = f * axis.mean;
-            let cov = f * axis.cov * f.transpose() + qm;
-            let s = cov[(0, 0)] + r;
-            let gain = Vector2::new(cov[(0, 0)], cov[(1, 0)]) / s;
-            let innovation = z - mean[0];
-            axis.mean = mean + gain * innovation;
-            // Joseph-free form is fine here: 2×2 and well conditioned; keep it symmetric.
-            let kh = Matrix2::new(gain[0], 0.0, gain[1], 0.0);
-            let c = (Matrix2::identity() - kh) * cov;
-            axis.cov = (c + c.transpose()) * 0.5;
+        if !self.filter.is_initialised() || tau > self.config.max_gap {
+            self.filter.start(&position, &r, START_VELOCITY_VARIANCE);
+        } else {
+            self.filter.predict(tau);
+            self.filter.update(&position, &r);
         }
         self.time = time;
         true
@@ -116,12 +87,9 @@ impl PenFilter {
 
     /// Estimated position and velocity at the last update, if any.
     pub fn estimate(&self) -> Option<(Vector2<f64>, Vector2<f64>)> {
-        self.axes.map(|[x, y]| {
-            (
-                Vector2::new(x.mean[0], y.mean[0]),
-                Vector2::new(x.mean[1], y.mean[1]),
-            )
-        })
+        self.filter
+            .is_initialised()
+            .then(|| (self.filter.position(), self.filter.velocity()))
     }
 
     /// Predicted position at `time` (s) under constant velocity.

@@ -22,7 +22,11 @@
 
 pub mod acquire;
 pub mod calibrate;
-pub mod kalman;
+/// The constant-velocity Kalman filter of the tool position: `magnetics::kalman` in 3D.
+pub mod kalman {
+    /// [`magnetics::kalman::ConstantVelocity`] on the tool position (3D).
+    pub type ConstantVelocity<T> = magnetics::kalman::ConstantVelocity<T, 3>;
+}
 pub mod model;
 pub mod solver;
 pub mod tracker;

@@ -81,12 +81,11 @@ struct Args {
 /// `iterations` of the last sample: tells the receiver to report and exit.
 const END: u32 = u32::MAX;
 
-fn percentile(sorted: &[u64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
-    sorted.get(i).copied().unwrap_or(0) as f64 / 1e3
+/// The `q`-quantile (q in [0, 1]) of `ns` in µs: the workspace's one percentile definition,
+/// [`mpcc::metrics::percentile`].
+fn percentile(ns: &[u64], q: f64) -> f64 {
+    let mut us: Vec<f64> = ns.iter().map(|&v| v as f64 / 1e3).collect();
+    mpcc::metrics::percentile(&mut us, q * 100.0)
 }
 
 /// The 1-minute load average (the machine is shared; context for the figures).
