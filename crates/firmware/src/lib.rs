@@ -1,6 +1,6 @@
 //! Firmware library for the Omni and MagPen boards: drivers generic over embedded-hal 1.0 and
 //! the control loops, `no_std` and allocation-free, unit-tested on the host with
-//! embedded-hal-mock. The Teensy 4.0 binaries (`src/bin/`) only wire peripherals to this code.
+//! embedded-hal-mock. The Teensy 4.0 binaries (`crates/firmware-teensy`) only wire peripherals to this code.
 //!
 //! | module | job |
 //! |---|---|

@@ -1,6 +1,6 @@
-//! MagPen board glue: the Teensy 4.0 pin map (crates/firmware/BOARD.md has the wiring), the
+//! MagPen board glue: the Teensy 4.0 pin map (`crates/firmware/BOARD.md` has the wiring), the
 //! peripheral bring-up, and [`StageHardware`] over the real parts. The step outputs are in
-//! `steps.rs`.
+//! [`magpen_steps`](crate::magpen_steps).
 //!
 //! | Teensy 4.0 pin | signal | peripheral |
 //! |---|---|---|
@@ -25,8 +25,8 @@ use teensy4_bsp::hal::iomuxc::{self, Config, Hysteresis, PullKeeper};
 use teensy4_bsp::{pins, ral, usbd};
 
 use crate::chip::{self, output};
+use crate::magpen_steps::{StepAxis, StepTimers};
 use crate::pwm::{self, FlexPwmOutput};
-use crate::steps::{StepAxis, StepTimers};
 
 /// LPI2C1 clock for the INA226 (its fast-mode maximum).
 pub const I2C_SPEED: Lpi2cClockSpeed = Lpi2cClockSpeed::KHz400;
@@ -66,13 +66,14 @@ pub struct Board {
     pub gpt1: ral::gpt::GPT1,
     /// The chip's 64-bit unique ID (OCOTP CFG1:CFG0).
     pub device_id: u64,
-    /// The watchdogs, not started (`crate::watchdog::Watchdog::start`).
+    /// The watchdogs, not started ([`Watchdog::start`](crate::watchdog::Watchdog::start)).
     pub rtwdog: ral::rtwdog::RTWDOG,
     /// See `rtwdog`.
     pub wdog1: ral::wdog::WDOG1,
 }
 
-/// Makes `pad` a pulled-up input of `port`.
+/// Makes `pad` a pulled-up input of `port`; panics on a pin-map error (`chip::output`).
+#[allow(clippy::panic, reason = "a wrong pin map must stop the bring-up")]
 fn switch_input<P, const N: u8>(port: &mut Port, mut pad: P) -> Input
 where
     P: iomuxc::gpio::Pin<N>,
@@ -86,6 +87,11 @@ where
 
 /// Brings up clocks, pins, the I²C bus, the electromagnet PWM (off), the current monitor and
 /// the step timer. Does not touch the DWT.
+///
+/// # Panics
+/// On a pin-map error, or if `SHUNT_OHMS` / `MAX_CURRENT` give no INA226 calibration: wrong
+/// constants, found at boot before any output is driven.
+#[allow(clippy::panic, reason = "wrong board constants must stop the bring-up")]
 pub fn bring_up(mut inst: ral::Instances) -> Board {
     let device_id = chip::prepare(&mut inst);
     let pins = pins::t40::from_pads(iomuxc::into_pads(inst.IOMUXC));

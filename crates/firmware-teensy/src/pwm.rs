@@ -110,10 +110,6 @@ impl FlexPwmOutput {
 
     /// The same output, but a change to duty 0 returns at once instead of waiting for the
     /// reload (the output goes low at the next PWM period boundary, ≤ one period later).
-    #[allow(
-        dead_code,
-        reason = "the magpen binary uses it; omni includes this file too"
-    )]
     pub fn without_zero_wait(mut self) -> Self {
         self.wait_for_zero = false;
         self

@@ -29,6 +29,10 @@ pub fn prepare_gpt1(gpt1: &ral::gpt::GPT1) {
 }
 
 /// Makes `pin` an output of `port` and drives it at once (`high` or low).
+///
+/// # Panics
+/// If `pin` is not on `port`: a pin-map error, found at boot before any output is driven.
+#[allow(clippy::panic, reason = "a wrong pin map must stop the bring-up")]
 pub fn output<P, const N: u8>(port: &mut Port, pin: P, high: bool) -> Output
 where
     P: iomuxc::gpio::Pin<N>,

@@ -9,38 +9,17 @@
 //!
 //! All three run at priority 1, so they never preempt one another and the application is
 //! never locked against itself; the GPT1 monotonic (1 µs ticks) interrupts above them. Pin map
-//! and glue: `omni/board.rs`; USB, PWM, watchdog, panic handler and chip bring-up are shared
-//! with the `magpen` binary (`common/`); wiring and flashing: `crates/firmware/BOARD.md`.
+//! and glue: [`firmware_teensy::omni_board`]; USB, PWM, watchdog, panic path and chip bring-up
+//! are shared with the `magpen` binary (the other modules of [`firmware_teensy`]); wiring and
+//! flashing: `crates/firmware/BOARD.md`.
 //!
-//! Faults: the panic handler (`common/panic.rs`) masks the coil PWM outputs to 0 first, and
-//! the hardware watchdog (fed by `control` only, 50 ms) resets a chip whose control loop
-//! hangs; after a reset the PWM is off (`crates/firmware/BOARD.md`, "Faults").
+//! Faults: the panic handler ([`firmware_teensy::panic::halt`]) masks the coil PWM outputs
+//! to 0 first, and the hardware watchdog (fed by `control` only, 50 ms) resets a chip whose
+//! control loop hangs; after a reset the PWM is off (`crates/firmware/BOARD.md`, "Faults").
 //!
 //! On the host this binary is a stub that says where it runs and exits with status 2 (the MCU
 //! crates are only dependencies for `target_os = "none"`, so host workspace builds work).
 #![cfg_attr(target_os = "none", no_std, no_main)]
-
-#[cfg(target_os = "none")]
-#[path = "omni/board.rs"]
-mod board;
-#[cfg(target_os = "none")]
-#[path = "common/chip.rs"]
-mod chip;
-#[cfg(target_os = "none")]
-#[path = "common/panic.rs"]
-mod panic;
-#[cfg(target_os = "none")]
-#[path = "common/pwm.rs"]
-mod pwm;
-#[cfg(target_os = "none")]
-#[path = "common/usb.rs"]
-mod usb;
-#[cfg(target_os = "none")]
-#[path = "common/version.rs"]
-mod version;
-#[cfg(target_os = "none")]
-#[path = "common/watchdog.rs"]
-mod watchdog;
 
 #[cfg(not(target_os = "none"))]
 fn main() {
@@ -50,6 +29,14 @@ fn main() {
          (see crates/firmware/BOARD.md)"
     );
     std::process::exit(2);
+}
+
+/// The panic path ([`firmware_teensy::panic::halt`]): interrupts masked, this board's outputs
+/// off, then the watchdog resets the chip.
+#[cfg(target_os = "none")]
+#[panic_handler]
+fn panic(_: &core::panic::PanicInfo) -> ! {
+    firmware_teensy::panic::halt(firmware_teensy::omni_board::force_outputs_off)
 }
 
 #[cfg(target_os = "none")]
@@ -63,10 +50,10 @@ mod app {
     use rtic_monotonics::imxrt::prelude::*;
     use teensy4_bsp::{board as bsp_board, ral};
 
-    use crate::board::{self, BusStorage, Coils, Magnetometers};
-    use crate::usb::{UsbLink, UsbStorage};
-    use crate::version::FIRMWARE_VERSION;
-    use crate::watchdog::Watchdog;
+    use firmware_teensy::omni_board::{self as board, BusStorage, Coils, Magnetometers};
+    use firmware_teensy::usb::{UsbLink, UsbStorage};
+    use firmware_teensy::version::FIRMWARE_VERSION;
+    use firmware_teensy::watchdog::Watchdog;
 
     /// Product string shown by the host.
     const PRODUCT: &str = "Omni (shared-control)";

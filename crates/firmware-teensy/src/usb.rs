@@ -38,6 +38,12 @@ pub struct UsbStorage {
     pub bus: Option<UsbBusAllocator<BusAdapter>>,
 }
 
+impl Default for UsbStorage {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 impl UsbStorage {
     /// Empty storage.
     pub const fn new() -> Self {
@@ -90,6 +96,13 @@ pub struct UsbLink {
 impl UsbLink {
     /// Brings up USB1 as a CDC-ACM device named `product` (the string the host shows) with
     /// interrupts on (bind a task to `USB_OTG1`).
+    ///
+    /// # Panics
+    /// Never with these constants (one string-descriptor set, a 64-byte control packet).
+    #[allow(
+        clippy::expect_used,
+        reason = "usb-device refuses only other constants"
+    )]
     pub fn new(usb: Instances<1>, storage: &'static mut UsbStorage, product: &'static str) -> Self {
         let adapter = BusAdapter::with_speed(usb, &storage.memory, &storage.state, Speed::LowFull);
         adapter.set_interrupts(true);

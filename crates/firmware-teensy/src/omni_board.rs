@@ -1,4 +1,4 @@
-//! Omni board glue: the Teensy 4.0 pin map (crates/firmware/BOARD.md has the wiring) and the
+//! Omni board glue: the Teensy 4.0 pin map (`crates/firmware/BOARD.md` has the wiring) and the
 //! peripheral bring-up. [`MagnetometerArray`](firmware::app::MagnetometerArray) and
 //! [`CoilHardware`](firmware::app::CoilHardware) over the parts are the library's
 //! [`firmware::hardware`] types, here on LPSPI4, LPI2C1 and FlexPWM (the virtual Omni runs the
@@ -72,6 +72,12 @@ pub struct BusStorage {
     pub i2c: Option<AtomicCell<Lpi2c>>,
 }
 
+impl Default for BusStorage {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 impl BusStorage {
     /// Empty storage.
     pub const fn new() -> Self {
@@ -94,7 +100,7 @@ pub struct Board {
     pub gpt1: ral::gpt::GPT1,
     /// The chip's 64-bit unique ID (OCOTP CFG1:CFG0).
     pub device_id: u64,
-    /// The watchdogs, not started (`crate::watchdog::Watchdog::start`).
+    /// The watchdogs, not started ([`Watchdog::start`](crate::watchdog::Watchdog::start)).
     pub rtwdog: ral::rtwdog::RTWDOG,
     /// See `rtwdog`.
     pub wdog1: ral::wdog::WDOG1,
@@ -103,6 +109,11 @@ pub struct Board {
 /// Brings up clocks (the BSP's clock policy: 600 MHz core, 150 MHz IPG, 1 MHz PERCLK), pins,
 /// buses and drivers. Does not touch the DWT: enable its cycle counter before the first duty
 /// change (the PWM adapter times reloads with it).
+///
+/// # Panics
+/// On a pin-map error, or if `SHUNT_OHMS` / `MAX_CURRENT` give no INA226 calibration: wrong
+/// constants, found at boot before any output is driven.
+#[allow(clippy::panic, reason = "wrong board constants must stop the bring-up")]
 pub fn bring_up(mut inst: ral::Instances, buses: &'static mut BusStorage) -> Board {
     let device_id = chip::prepare(&mut inst);
 

@@ -10,40 +10,15 @@
 //! `control` and `usb` run at priority 1 and never preempt one another; `steps` preempts both
 //! except while they hold the application (its `receive`, `control_tick` and `transmit`
 //! sections, not the I²C read), which delays a step edge by at most that long. Pin map and
-//! glue: `magpen/board.rs`, step timers: `magpen/steps.rs`; USB, PWM, watchdog, panic handler
-//! and chip bring-up are shared with the `omni` binary (`common/`); wiring and flashing:
-//! `crates/firmware/BOARD.md`.
+//! glue: [`firmware_teensy::magpen_board`], step timers: [`firmware_teensy::magpen_steps`];
+//! USB, PWM, watchdog, panic path and chip bring-up are shared with the `omni` binary (the
+//! other modules of [`firmware_teensy`]); wiring and flashing: `crates/firmware/BOARD.md`.
 //!
-//! Faults: the panic handler (`common/panic.rs`) masks the electromagnet's PWM to 0 first, and
+//! Faults: the panic handler ([`firmware_teensy::panic::halt`]) masks the electromagnet's PWM to 0 first, and
 //! the hardware watchdog (fed by `control` only, 50 ms) resets a chip whose control loop hangs.
 //!
 //! On the host this binary is a stub that says where it runs and exits with status 2.
 #![cfg_attr(target_os = "none", no_std, no_main)]
-
-#[cfg(target_os = "none")]
-#[path = "magpen/board.rs"]
-mod board;
-#[cfg(target_os = "none")]
-#[path = "common/chip.rs"]
-mod chip;
-#[cfg(target_os = "none")]
-#[path = "common/panic.rs"]
-mod panic;
-#[cfg(target_os = "none")]
-#[path = "common/pwm.rs"]
-mod pwm;
-#[cfg(target_os = "none")]
-#[path = "magpen/steps.rs"]
-mod steps;
-#[cfg(target_os = "none")]
-#[path = "common/usb.rs"]
-mod usb;
-#[cfg(target_os = "none")]
-#[path = "common/version.rs"]
-mod version;
-#[cfg(target_os = "none")]
-#[path = "common/watchdog.rs"]
-mod watchdog;
 
 #[cfg(not(target_os = "none"))]
 fn main() {
@@ -53,6 +28,14 @@ fn main() {
          (see crates/firmware/BOARD.md)"
     );
     std::process::exit(2);
+}
+
+/// The panic path ([`firmware_teensy::panic::halt`]): interrupts masked, this board's outputs
+/// off, then the watchdog resets the chip.
+#[cfg(target_os = "none")]
+#[panic_handler]
+fn panic(_: &core::panic::PanicInfo) -> ! {
+    firmware_teensy::panic::halt(firmware_teensy::magpen_board::force_outputs_off)
 }
 
 #[cfg(target_os = "none")]
@@ -66,11 +49,11 @@ mod app {
     use rtic_monotonics::imxrt::prelude::*;
     use teensy4_bsp::{board as bsp_board, ral};
 
-    use crate::board::{self, CoilMonitor, Stage};
-    use crate::steps::StepTimers;
-    use crate::usb::{UsbLink, UsbStorage};
-    use crate::version::FIRMWARE_VERSION;
-    use crate::watchdog::Watchdog;
+    use firmware_teensy::magpen_board::{self as board, CoilMonitor, Stage};
+    use firmware_teensy::magpen_steps::StepTimers;
+    use firmware_teensy::usb::{UsbLink, UsbStorage};
+    use firmware_teensy::version::FIRMWARE_VERSION;
+    use firmware_teensy::watchdog::Watchdog;
 
     imxrt_gpt1_monotonic!(Mono, 1_000_000);
 
