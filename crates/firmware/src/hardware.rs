@@ -146,7 +146,7 @@ impl<SPI: SpiDevice> MagnetometerArray for Magnetometers<SPI> {
     }
 
     fn configure(&mut self, range: MagRange, rate: MagDataRate) -> bool {
-        let config = lis3mdl::Config::from_protocol(range, rate);
+        let config = lis3mdl::Config::new(range, rate);
         let Some(previous) = self.config else {
             self.present = self.init_all(config);
             self.config = Some(config);

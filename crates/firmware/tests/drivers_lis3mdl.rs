@@ -254,13 +254,14 @@ fn set_range_and_data_rate_write_single_registers() {
 }
 
 #[test]
-fn protocol_enums_round_trip() {
+fn protocol_enums_are_the_driver_types() {
+    // One definition: the wire protocol's range and rate are the driver's, with no conversion
+    // (these assignments would not compile otherwise), and the wire's `is_fast` agrees with
+    // the operating mode the driver derives for every rate.
     use protocol::{MagDataRate as P, MagRange as R};
     for r in [R::Gauss4, R::Gauss8, R::Gauss12, R::Gauss16] {
-        let d: Range = r.into();
-        assert_eq!(R::from(d), r);
-        assert_eq!(d.counts_per_gauss(), r.counts_per_gauss());
-        assert_eq!(d.full_scale_gauss(), r.full_scale_gauss());
+        let d: Range = r;
+        assert_eq!(Config::new(d, DataRate::Hz80).range, r);
     }
     let rates = [
         P::Hz0_625,
@@ -277,13 +278,17 @@ fn protocol_enums_round_trip() {
         P::Fast1000,
     ];
     for p in rates {
-        let d: DataRate = p.into();
-        assert_eq!(P::from(d), p);
-        assert_eq!(d.hz(), p.hz());
-        assert_eq!(d.is_fast(), p.is_fast());
+        let d: DataRate = p;
+        let c = Config::new(Range::Gauss16, d);
+        assert_eq!(
+            OperatingMode::of_fast_rate(d).is_some(),
+            p.is_fast(),
+            "{p:?}"
+        );
+        // FAST_ODR (CTRL_REG1 bit 1) is set exactly for the fast rates.
+        assert_eq!(c.ctrl_reg1() & 0x02 != 0, p.is_fast(), "{p:?}");
     }
-    let c = Config::from_protocol(R::Gauss16, P::Fast300);
-    assert_eq!(c, Config::new(Range::Gauss16, DataRate::Fast300));
+    let c = Config::new(R::Gauss16, P::Fast300);
     assert_eq!(c.operating_mode(), OperatingMode::HighPerformance);
 }
 

@@ -7,10 +7,13 @@ use serde::{Deserialize, Serialize};
 
 /// Full-scale range of the LIS3MDL magnetometers (datasheet DocID024204, Table 3).
 /// All eight sensors of an Omni share one range.
+///
+/// The one definition: the firmware's LIS3MDL driver uses this type as its
+/// `lis3mdl::Range` and keeps only the register encoding (CTRL_REG2.FS).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize)]
 #[cfg_attr(feature = "arbitrary", derive(arbitrary::Arbitrary))]
 pub enum MagRange {
-    /// ±4 G (±400 µT), 6842 counts/G.
+    /// ±4 G (±400 µT), 6842 counts/G. The sensor's power-on default.
     Gauss4,
     /// ±8 G (±800 µT), 3421 counts/G.
     Gauss8,
@@ -41,19 +44,44 @@ impl MagRange {
         }
     }
 
-    /// Flux density of one count, in tesla.
+    /// Nominal full scale in counts (`full_scale_gauss · counts_per_gauss`: 27 368, 27 368,
+    /// 27 372, 27 376). The firmware's driver treats outputs with `|counts| ≥` this as
+    /// overflowed (see [`is_clipped`](Self::is_clipped)).
+    pub const fn full_scale_counts(self) -> i16 {
+        // At most 16 · 1711 = 27 376 < i16::MAX.
+        (self.full_scale_gauss() as u16 * self.counts_per_gauss()) as i16
+    }
+
+    /// Flux density of one count, in tesla (1 G = 1e-4 T).
     pub fn tesla_per_count(self) -> f32 {
-        1e-4 / self.counts_per_gauss() as f32
+        1e-4 / f32::from(self.counts_per_gauss())
     }
 
     /// Converts a raw magnetometer output to tesla.
     pub fn to_tesla(self, counts: i16) -> f32 {
-        counts as f32 * self.tesla_per_count()
+        f32::from(counts) * self.tesla_per_count()
+    }
+
+    /// Converts a raw magnetometer output to gauss.
+    pub fn to_gauss(self, counts: i16) -> f32 {
+        f32::from(counts) / f32::from(self.counts_per_gauss())
+    }
+
+    /// Whether `counts` is at or beyond the nominal full scale: the LIS3MDL clips at the
+    /// nominal full scale, not at the register limits (firmware `drivers::lis3mdl`, "Overflow
+    /// detection").
+    pub const fn is_clipped(self, counts: i16) -> bool {
+        let fs = self.full_scale_counts();
+        counts >= fs || counts <= -fs
     }
 }
 
 /// Output data rate of the LIS3MDL magnetometers (CTRL_REG1). The fast rates (FAST_ODR = 1)
-/// also fix the operating mode of the X/Y (and, as configured by the firmware, Z) axes.
+/// also fix the operating mode of the X/Y (and, as configured by the firmware, Z) axes; the
+/// 0.625–80 Hz rates run in the mode the firmware's driver is configured with.
+///
+/// The one definition: the firmware's LIS3MDL driver uses this type as its
+/// `lis3mdl::DataRate` and keeps only the register encoding (CTRL_REG1.DO, FAST_ODR, OM).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize)]
 #[cfg_attr(feature = "arbitrary", derive(arbitrary::Arbitrary))]
 pub enum MagDataRate {
@@ -65,7 +93,7 @@ pub enum MagDataRate {
     Hz2_5,
     /// 5 Hz.
     Hz5,
-    /// 10 Hz.
+    /// 10 Hz (the sensor's power-on default).
     Hz10,
     /// 20 Hz.
     Hz20,

@@ -101,98 +101,39 @@ pub mod bits {
     pub const INT_SRC_MROI: u8 = 1 << 1;
 }
 
-/// Full-scale range (CTRL_REG2.FS).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Range {
-    /// ±4 G (±400 µT), 6842 counts/G. Power-on default.
-    Gauss4,
-    /// ±8 G (±800 µT), 3421 counts/G.
-    Gauss8,
-    /// ±12 G (±1.2 mT), 2281 counts/G.
-    Gauss12,
-    /// ±16 G (±1.6 mT), 1711 counts/G.
-    Gauss16,
-}
+/// Full-scale range (CTRL_REG2.FS): the wire protocol's [`protocol::MagRange`], defined once
+/// there with the datasheet's sensitivities, full-scale counts and clip test; the driver adds
+/// only its register bits (CTRL_REG2.FS, [`Config::ctrl_reg2`]).
+pub use protocol::MagRange as Range;
 
-impl Range {
-    const fn fs_bits(self) -> u8 {
-        match self {
-            Self::Gauss4 => 0b00,
-            Self::Gauss8 => 0b01,
-            Self::Gauss12 => 0b10,
-            Self::Gauss16 => 0b11,
-        }
-    }
+/// Output data rate (CTRL_REG1.DO and FAST_ODR): the wire protocol's
+/// [`protocol::MagDataRate`], defined once there. The four fast rates each fix the operating
+/// mode of all three axes ([`OperatingMode::of_fast_rate`]; the driver writes the same mode to
+/// OMZ); the 0.625–80 Hz rates use [`Config::normal_mode`].
+pub use protocol::MagDataRate as DataRate;
 
-    /// Full scale in gauss (1 G = 100 µT).
-    pub const fn full_scale_gauss(self) -> u8 {
-        match self {
-            Self::Gauss4 => 4,
-            Self::Gauss8 => 8,
-            Self::Gauss12 => 12,
-            Self::Gauss16 => 16,
-        }
-    }
-
-    /// Sensitivity in counts per gauss (datasheet GN, Table 3).
-    pub const fn counts_per_gauss(self) -> u16 {
-        match self {
-            Self::Gauss4 => 6842,
-            Self::Gauss8 => 3421,
-            Self::Gauss12 => 2281,
-            Self::Gauss16 => 1711,
-        }
-    }
-
-    /// Nominal full scale in counts (`full_scale_gauss · counts_per_gauss`: 27 368, 27 368,
-    /// 27 372, 27 376). Outputs with `|counts| ≥` this are treated as overflowed.
-    pub const fn full_scale_counts(self) -> i16 {
-        // At most 16 · 1711 = 27 376 < i16::MAX.
-        (self.full_scale_gauss() as u16 * self.counts_per_gauss()) as i16
-    }
-
-    /// Flux density of one count, in tesla (1 G = 1e-4 T).
-    pub fn tesla_per_count(self) -> f32 {
-        1e-4 / f32::from(self.counts_per_gauss())
-    }
-
-    /// Converts a raw output to tesla.
-    pub fn to_tesla(self, counts: i16) -> f32 {
-        f32::from(counts) * self.tesla_per_count()
-    }
-
-    /// Converts a raw output to gauss.
-    pub fn to_gauss(self, counts: i16) -> f32 {
-        f32::from(counts) / f32::from(self.counts_per_gauss())
-    }
-
-    /// Whether `counts` is at or beyond the nominal full scale (see the
-    /// [module docs](self#overflow-detection)).
-    pub const fn is_clipped(self, counts: i16) -> bool {
-        let fs = self.full_scale_counts();
-        counts >= fs || counts <= -fs
+/// `FS[1:0]` of CTRL_REG2 for `range`.
+const fn fs_bits(range: Range) -> u8 {
+    match range {
+        Range::Gauss4 => 0b00,
+        Range::Gauss8 => 0b01,
+        Range::Gauss12 => 0b10,
+        Range::Gauss16 => 0b11,
     }
 }
 
-impl From<protocol::MagRange> for Range {
-    fn from(r: protocol::MagRange) -> Self {
-        match r {
-            protocol::MagRange::Gauss4 => Self::Gauss4,
-            protocol::MagRange::Gauss8 => Self::Gauss8,
-            protocol::MagRange::Gauss12 => Self::Gauss12,
-            protocol::MagRange::Gauss16 => Self::Gauss16,
-        }
-    }
-}
-
-impl From<Range> for protocol::MagRange {
-    fn from(r: Range) -> Self {
-        match r {
-            Range::Gauss4 => Self::Gauss4,
-            Range::Gauss8 => Self::Gauss8,
-            Range::Gauss12 => Self::Gauss12,
-            Range::Gauss16 => Self::Gauss16,
-        }
+/// `DO[2:0]` of CTRL_REG1 for `rate`; zero for the fast rates (ignored when FAST_ODR = 1).
+const fn do_bits(rate: DataRate) -> u8 {
+    match rate {
+        DataRate::Hz0_625 => 0b000,
+        DataRate::Hz1_25 => 0b001,
+        DataRate::Hz2_5 => 0b010,
+        DataRate::Hz5 => 0b011,
+        DataRate::Hz10 => 0b100,
+        DataRate::Hz20 => 0b101,
+        DataRate::Hz40 => 0b110,
+        DataRate::Hz80 => 0b111,
+        DataRate::Fast155 | DataRate::Fast300 | DataRate::Fast560 | DataRate::Fast1000 => 0b000,
     }
 }
 
@@ -219,126 +160,15 @@ impl OperatingMode {
             Self::UltraHighPerformance => 0b11,
         }
     }
-}
-
-/// Output data rate (CTRL_REG1.DO and FAST_ODR).
-///
-/// The four fast rates each fix the operating mode of all three axes (the driver writes the
-/// same mode to OMZ); the 0.625–80 Hz rates use [`Config::normal_mode`].
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum DataRate {
-    /// 0.625 Hz.
-    Hz0_625,
-    /// 1.25 Hz.
-    Hz1_25,
-    /// 2.5 Hz.
-    Hz2_5,
-    /// 5 Hz.
-    Hz5,
-    /// 10 Hz (power-on default).
-    Hz10,
-    /// 20 Hz.
-    Hz20,
-    /// 40 Hz.
-    Hz40,
-    /// 80 Hz.
-    Hz80,
-    /// 155 Hz: FAST_ODR in ultra-high-performance mode.
-    Fast155,
-    /// 300 Hz: FAST_ODR in high-performance mode.
-    Fast300,
-    /// 560 Hz: FAST_ODR in medium-performance mode.
-    Fast560,
-    /// 1000 Hz: FAST_ODR in low-power mode.
-    Fast1000,
-}
-
-impl DataRate {
-    /// The rate in hertz.
-    pub fn hz(self) -> f32 {
-        match self {
-            Self::Hz0_625 => 0.625,
-            Self::Hz1_25 => 1.25,
-            Self::Hz2_5 => 2.5,
-            Self::Hz5 => 5.0,
-            Self::Hz10 => 10.0,
-            Self::Hz20 => 20.0,
-            Self::Hz40 => 40.0,
-            Self::Hz80 => 80.0,
-            Self::Fast155 => 155.0,
-            Self::Fast300 => 300.0,
-            Self::Fast560 => 560.0,
-            Self::Fast1000 => 1000.0,
-        }
-    }
-
-    /// True for the FAST_ODR rates (155, 300, 560, 1000 Hz).
-    pub const fn is_fast(self) -> bool {
-        self.fast_mode().is_some()
-    }
 
     /// The operating mode a fast rate implies; `None` for the normal rates.
-    pub const fn fast_mode(self) -> Option<OperatingMode> {
-        match self {
-            Self::Fast155 => Some(OperatingMode::UltraHighPerformance),
-            Self::Fast300 => Some(OperatingMode::HighPerformance),
-            Self::Fast560 => Some(OperatingMode::MediumPerformance),
-            Self::Fast1000 => Some(OperatingMode::LowPower),
+    pub const fn of_fast_rate(rate: DataRate) -> Option<Self> {
+        match rate {
+            DataRate::Fast155 => Some(Self::UltraHighPerformance),
+            DataRate::Fast300 => Some(Self::HighPerformance),
+            DataRate::Fast560 => Some(Self::MediumPerformance),
+            DataRate::Fast1000 => Some(Self::LowPower),
             _ => None,
-        }
-    }
-
-    /// `DO[2:0]`; zero for the fast rates (ignored when FAST_ODR = 1).
-    const fn do_bits(self) -> u8 {
-        match self {
-            Self::Hz0_625 => 0b000,
-            Self::Hz1_25 => 0b001,
-            Self::Hz2_5 => 0b010,
-            Self::Hz5 => 0b011,
-            Self::Hz10 => 0b100,
-            Self::Hz20 => 0b101,
-            Self::Hz40 => 0b110,
-            Self::Hz80 => 0b111,
-            Self::Fast155 | Self::Fast300 | Self::Fast560 | Self::Fast1000 => 0b000,
-        }
-    }
-}
-
-impl From<protocol::MagDataRate> for DataRate {
-    fn from(r: protocol::MagDataRate) -> Self {
-        use protocol::MagDataRate as P;
-        match r {
-            P::Hz0_625 => Self::Hz0_625,
-            P::Hz1_25 => Self::Hz1_25,
-            P::Hz2_5 => Self::Hz2_5,
-            P::Hz5 => Self::Hz5,
-            P::Hz10 => Self::Hz10,
-            P::Hz20 => Self::Hz20,
-            P::Hz40 => Self::Hz40,
-            P::Hz80 => Self::Hz80,
-            P::Fast155 => Self::Fast155,
-            P::Fast300 => Self::Fast300,
-            P::Fast560 => Self::Fast560,
-            P::Fast1000 => Self::Fast1000,
-        }
-    }
-}
-
-impl From<DataRate> for protocol::MagDataRate {
-    fn from(r: DataRate) -> Self {
-        match r {
-            DataRate::Hz0_625 => Self::Hz0_625,
-            DataRate::Hz1_25 => Self::Hz1_25,
-            DataRate::Hz2_5 => Self::Hz2_5,
-            DataRate::Hz5 => Self::Hz5,
-            DataRate::Hz10 => Self::Hz10,
-            DataRate::Hz20 => Self::Hz20,
-            DataRate::Hz40 => Self::Hz40,
-            DataRate::Hz80 => Self::Hz80,
-            DataRate::Fast155 => Self::Fast155,
-            DataRate::Fast300 => Self::Fast300,
-            DataRate::Fast560 => Self::Fast560,
-            DataRate::Fast1000 => Self::Fast1000,
         }
     }
 }
@@ -360,7 +190,8 @@ pub struct Config {
 }
 
 impl Config {
-    /// `range` and `data_rate`, ultra-high-performance mode at the normal rates, MROI on.
+    /// `range` and `data_rate` (the wire protocol's types, e.g. [`protocol::OmniConfig`]'s
+    /// fields), ultra-high-performance mode at the normal rates, MROI on.
     pub const fn new(range: Range, data_rate: DataRate) -> Self {
         Self {
             range,
@@ -368,12 +199,6 @@ impl Config {
             normal_mode: OperatingMode::UltraHighPerformance,
             read_mroi: true,
         }
-    }
-
-    /// From the wire protocol's range and rate (e.g. [`protocol::OmniConfig`]'s fields), with
-    /// the defaults of [`Config::new`].
-    pub fn from_protocol(range: protocol::MagRange, data_rate: protocol::MagDataRate) -> Self {
-        Self::new(range.into(), data_rate.into())
     }
 
     /// The sensor's state after power-on (±4 G, 10 Hz low-power, MROI not read). Power-on
@@ -387,7 +212,7 @@ impl Config {
 
     /// The operating mode used for all three axes.
     pub const fn operating_mode(&self) -> OperatingMode {
-        match self.data_rate.fast_mode() {
+        match OperatingMode::of_fast_rate(self.data_rate) {
             Some(m) => m,
             None => self.normal_mode,
         }
@@ -401,13 +226,13 @@ impl Config {
             0
         };
         (self.operating_mode().bits() << bits::CTRL1_OM_SHIFT)
-            | (self.data_rate.do_bits() << bits::CTRL1_DO_SHIFT)
+            | (do_bits(self.data_rate) << bits::CTRL1_DO_SHIFT)
             | fast
     }
 
     /// CTRL_REG2 value.
     pub const fn ctrl_reg2(&self) -> u8 {
-        self.range.fs_bits() << bits::CTRL2_FS_SHIFT
+        fs_bits(self.range) << bits::CTRL2_FS_SHIFT
     }
 
     /// CTRL_REG3 value (continuous conversion, 4-wire SPI).
