@@ -4,11 +4,11 @@
 //!    [`Fault::OverCurrent`]; a starved host watchdog latches [`Fault::Watchdog`]; a coil whose
 //!    temperature read off its resistance passes the maximum latches
 //!    [`Fault::OverTemperature`]. Any latched fault (or a starved watchdog) → all duties 0.
-//! 2. **Resistance drift**: each coil's resistance is estimated from a sliding window of its
-//!    measured voltage and current ([`ResistanceEstimator`], least squares over the last
-//!    [`WINDOW`] ticks, only while the current is steady within 5 % so the inductive transient
-//!    does not bias it) — copper gains ≈ 0.4 %/K, so a coil going from 24 °C to 60 °C needs
-//!    14 % more voltage for the same current.
+//! 2. **Resistance drift**: each coil's resistance and temperature are observed from a sliding
+//!    window of its measured voltage and current ([`TemperatureObserver`]: least squares over
+//!    the last [`WINDOW`] ticks, only while the current is steady within 5 % so the inductive
+//!    transient does not bias it; the same observer as the host's) — copper gains ≈ 0.4 %/K,
+//!    so a coil going from 24 °C to 60 °C needs 14 % more voltage for the same current.
 //! 3. **Thermal guard**: the requested currents are scaled (all three together, so the force
 //!    keeps its direction) so that the modelled coil temperatures stay below the maximum
 //!    ([`ThermalGuard`], advanced with the *measured* currents).
@@ -17,16 +17,16 @@
 //! Commands beyond the current limit are clamped and reported; NaN never reaches a duty.
 
 use magnetics::coil::{
-    CoilError, CoilParams, LimitReason, ResistanceEstimator, ThermalGuard, duty,
+    CoilError, CoilParams, LimitReason, OBSERVER_WINDOW, TemperatureObserver, ThermalGuard, duty,
 };
 use protocol::COIL_COUNT;
 use protocol::device::{ClampReason, ClampReport, CoilSample, Fault};
 
 use crate::safety::{Safety, clamp_symmetric};
 
-/// Resistance-estimate window (ticks). At 1 kHz: 32 ms, far shorter than the thermal time
-/// constant (minutes) and long enough to average the ADC noise.
-pub const WINDOW: usize = 32;
+/// Resistance-estimate window (ticks): the temperature observer's
+/// ([`OBSERVER_WINDOW`], defined in `magnetics::coil`). At 1 kHz: 32 ms.
+pub const WINDOW: usize = OBSERVER_WINDOW;
 
 /// Consecutive ticks a coil's resistance must read above its temperature limit before
 /// [`Fault::OverTemperature`] latches (50 ms at 1 kHz).
@@ -91,8 +91,7 @@ pub struct OmniLoop {
     config: OmniLoopConfig,
     safety: Safety,
     setpoint: Setpoint,
-    estimators: [ResistanceEstimator<f32, WINDOW>; COIL_COUNT],
-    resistance: [f32; COIL_COUNT],
+    observers: [TemperatureObserver<f32>; COIL_COUNT],
     guard: ThermalGuard<f32, COIL_COUNT>,
     last_tick_us: Option<u64>,
     duties: [f32; COIL_COUNT],
@@ -119,8 +118,7 @@ impl OmniLoop {
         }
         let guard = ThermalGuard::new(config.coils).map_err(ConfigError::Coil)?;
         Ok(Self {
-            resistance: config.coils.map(|c| c.resistance(c.ambient)),
-            estimators: [ResistanceEstimator::new(0.2).with_max_ripple(0.05); COIL_COUNT],
+            observers: config.coils.map(TemperatureObserver::new),
             over_temperature_ticks: [0; COIL_COUNT],
             guard,
             safety: Safety::new(config.watchdog_timeout_us),
@@ -222,7 +220,7 @@ impl OmniLoop {
 
     /// Estimated coil resistances (Ω).
     pub fn resistances(&self) -> [f32; COIL_COUNT] {
-        self.resistance
+        self.observers.map(|o| o.resistance())
     }
 
     /// Modelled coil temperatures (°C).
@@ -271,19 +269,11 @@ impl OmniLoop {
                     },
                 );
             }
-            if finite {
-                self.estimators[k].push(m.voltage, m.current);
-            }
-            if let Some(r) = self.estimators[k].estimate() {
-                // Plausibility: a copper coil between −40 °C and +250 °C.
-                let p = &self.config.coils[k];
-                let (lo, hi) = (p.resistance(-40.0), p.resistance(250.0));
-                if (lo..=hi).contains(&r) {
-                    self.resistance[k] = r;
-                }
-            }
+            // Non-finite samples are not taken; an implausible estimate (outside a copper
+            // coil's −40 to +250 °C) leaves the previous one.
+            self.observers[k].update(m.voltage, m.current);
             let p = &self.config.coils[k];
-            let measured_temp = p.temperature_from_resistance(self.resistance[k]);
+            let measured_temp = self.observers[k].temperature();
             if measured_temp > p.max_temperature + self.config.temperature_margin {
                 // Debounced: a hot coil stays hot for seconds, a bad estimate does not persist.
                 self.over_temperature_ticks[k] += 1;
@@ -311,7 +301,7 @@ impl OmniLoop {
                 Setpoint::Currents(i) => i,
                 // Open loop: the current the duty will drive, for the limits below.
                 Setpoint::Duties(u) => core::array::from_fn(|k| {
-                    u[k] * self.config.coils[k].supply_voltage / self.resistance[k]
+                    u[k] * self.config.coils[k].supply_voltage / self.observers[k].resistance()
                 }),
             };
             let request = request.map(|i| clamp_symmetric(i, self.config.current_limit).0);
@@ -320,7 +310,7 @@ impl OmniLoop {
                 for (k, d) in duties.iter_mut().enumerate() {
                     *d = duty(
                         limited.currents[k],
-                        self.resistance[k],
+                        self.observers[k].resistance(),
                         self.config.coils[k].supply_voltage,
                     );
                 }

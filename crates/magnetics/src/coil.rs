@@ -17,6 +17,11 @@
 //!   estimated by [`ResistanceEstimator`] from a sliding window of measured voltage and
 //!   current (least squares `R = Σ v i / Σ i²`, which unlike the thesis's ratio of means does
 //!   not break when the current changes sign).
+//! * Temperature observer ([`TemperatureObserver`]): the copper temperature read off that
+//!   resistance estimate, `T = T_ref + (R̂/R_ref − 1)/α_Cu` (the inverse of `R(T)`; how the
+//!   thesis reads the inner coil temperature `T_in`, section "Evaluation of EM heating"), with
+//!   the window, current gate, ripple gate and plausibility range written once for the
+//!   firmware's over-temperature trip and the host's thermal model.
 
 use nalgebra::RealField;
 
@@ -369,6 +374,95 @@ impl<T: RealField + Copy, const N: usize> ResistanceEstimator<T, N> {
         }
         let r = vi / ii;
         (r.is_finite() && r > T::zero()).then_some(r)
+    }
+}
+
+/// Samples in the [`TemperatureObserver`]'s resistance window. At the Omni's 1 kHz control
+/// rate: 32 ms, far shorter than the thermal time constant (minutes) and long enough to
+/// average the INA226's noise. A design choice of this project, not the thesis's.
+pub const OBSERVER_WINDOW: usize = 32;
+/// RMS current (A) over the window below which the observer does not estimate: below it the
+/// measured voltage is mostly offset and noise ([`ResistanceEstimator::new`]). Chosen here.
+pub const OBSERVER_MIN_CURRENT: f64 = 0.2;
+/// Largest current spread (max − min) over the window, as a fraction of its RMS, at which the
+/// observer estimates ([`ResistanceEstimator::with_max_ripple`]): a steady current, so the
+/// inductive transient (`V = R I + L dI/dt`) does not bias the estimate. Chosen here.
+pub const OBSERVER_MAX_RIPPLE: f64 = 0.05;
+/// Coldest plausible copper temperature (°C): an estimate reading colder is a sensor fault,
+/// not a coil, and is ignored. Chosen here, far outside any operating point.
+pub const OBSERVER_MIN_TEMPERATURE: f64 = -40.0;
+/// Hottest plausible copper temperature (°C): an estimate reading hotter is ignored (the
+/// coils' own limit is 60 °C, so a real coil never gets near it). Chosen here.
+pub const OBSERVER_MAX_TEMPERATURE: f64 = 250.0;
+
+/// The coil-temperature observer: the copper temperature read off the coil's measured
+/// resistance, one per coil.
+///
+/// Every accepted `(voltage, current)` sample goes into a [`ResistanceEstimator`] of
+/// [`OBSERVER_WINDOW`] samples gated by [`OBSERVER_MIN_CURRENT`] and [`OBSERVER_MAX_RIPPLE`];
+/// an estimate `R̂` within the resistances of [`OBSERVER_MIN_TEMPERATURE`] …
+/// [`OBSERVER_MAX_TEMPERATURE`] replaces the previous one, and the temperature is
+///
+/// ```text
+/// T = T_ref + (R̂/R_ref − 1) / α        (CoilParams::temperature_from_resistance)
+/// ```
+///
+/// Until the first estimate the resistance is `R(T_amb)`, so the observer reads ambient.
+/// The firmware trips on it (`Fault::OverTemperature` in `firmware::omni`) and drives the
+/// duty law with its resistance; the host corrects its [`ThermalGuard`] with it. Fixed size,
+/// no allocation.
+#[derive(Clone, Copy, Debug)]
+pub struct TemperatureObserver<T> {
+    params: CoilParams<T>,
+    estimator: ResistanceEstimator<T, OBSERVER_WINDOW>,
+    resistance: T,
+}
+
+impl<T: RealField + Copy> TemperatureObserver<T> {
+    /// An observer of the coil with `params`, reading ambient until its first estimate.
+    pub fn new(params: CoilParams<T>) -> Self {
+        Self {
+            estimator: ResistanceEstimator::new(c(OBSERVER_MIN_CURRENT))
+                .with_max_ripple(c(OBSERVER_MAX_RIPPLE)),
+            resistance: params.resistance(params.ambient),
+            params,
+        }
+    }
+
+    /// The coil's parameters.
+    pub fn params(&self) -> &CoilParams<T> {
+        &self.params
+    }
+
+    /// Adds a measured `(voltage, current)` sample (V, A). Returns the new temperature (°C)
+    /// when the sample was taken (both finite) and the window gives a plausible estimate;
+    /// `None` otherwise, and then the previous estimate stands.
+    pub fn update(&mut self, voltage: T, current: T) -> Option<T> {
+        if !self.estimator.push(voltage, current) {
+            return None;
+        }
+        let r = self.estimator.estimate()?;
+        let p = &self.params;
+        let (lo, hi) = (
+            p.resistance(c(OBSERVER_MIN_TEMPERATURE)),
+            p.resistance(c(OBSERVER_MAX_TEMPERATURE)),
+        );
+        if !(lo..=hi).contains(&r) {
+            return None;
+        }
+        self.resistance = r;
+        Some(self.temperature())
+    }
+
+    /// The latest plausible resistance estimate (Ω), or `R(T_amb)` before the first.
+    pub fn resistance(&self) -> T {
+        self.resistance
+    }
+
+    /// The observed copper temperature (°C): [`CoilParams::temperature_from_resistance`] of
+    /// [`resistance`](Self::resistance).
+    pub fn temperature(&self) -> T {
+        self.params.temperature_from_resistance(self.resistance)
     }
 }
 

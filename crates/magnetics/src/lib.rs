@@ -8,7 +8,7 @@
 //! | [`magnet`] | the moment of a permanent magnet from its residual flux, volume and axis | Eq. "mpBold" |
 //! | [`pen`] | MagPen's in-plane actuation force `F_a = α F0 f0(d)` and the tilt term `f1(d)` | Eq. "Fa", "F0", appendix "Angle-aware dipole-dipole model" |
 //! | [`sphere`] | the spherical three-coil electromagnet: calibration `m_e = C·I`, the Omni-v1 force map, the Omni-v2 force law | Fig. "Algorithm to calculate desired forces", Eq. "force_me" |
-//! | [`coil`] | copper resistance vs temperature, the first-order thermal model, the duty law and resistance estimate, the thermal power limiter | Eq. "control-law", section "Evaluation of EM heating" |
+//! | [`coil`] | copper resistance vs temperature, the first-order thermal model, the duty law and resistance estimate, the coil-temperature observer, the thermal power limiter | Eq. "control-law", section "Evaluation of EM heating" |
 //!
 //! # Conventions
 //! * SI units throughout: m, T, A·m², N, N·m, A, V, Ω, W, s, °C for temperatures.

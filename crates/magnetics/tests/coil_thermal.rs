@@ -232,3 +232,92 @@ fn ripple_gate_waits_for_a_steady_current() {
     }
     assert!((gated.estimate().unwrap() - r).abs() < 1e-6);
 }
+
+/// The coil-temperature observer against the analytic step response of the electro-thermal
+/// first-order model, written out here from literals (not through `CoilParams`):
+///
+/// ```text
+/// τ dT/dt = −(T − T_amb) + R_th I² R_ref (1 + α (T − T_ref))
+///   ⇒ T(t) = T_amb + u∞ (1 − e^(−t/τ')),  u∞ = R_th P0 / (1 − k),  τ' = τ / (1 − k),
+///     P0 = I² R(T_amb),  k = R_th I² R_ref α
+/// ```
+///
+/// At a constant current the least-squares estimate over the window is the mean resistance,
+/// i.e. `R(T)` at the window's centre while `T` is linear over it, so the observer must read
+/// `T` at `t − (n − 1)/2 · dt`. It must also start at ambient, keep its estimate through
+/// non-finite samples, an implausible (open-circuit-like) voltage, a current transient and a
+/// current below its gate.
+fn observer_follows_the_step_response<T: nalgebra::RealField + Copy>(tolerance: f64) {
+    use magnetics::coil::{OBSERVER_WINDOW, TemperatureObserver};
+    let to = |x: f64| -> T { nalgebra::convert(x) };
+    let from = |x: T| -> f64 { nalgebra::try_convert(x).unwrap() };
+    // Omni-v2 coil x (CoilParams::omni_v2(0)), as literals.
+    let (r_ref, t_ref, alpha, r_th, tau, t_amb) = (0.643, 24.0, 3.93e-3, 35.0 / 17.0, 540.0, 25.0);
+    let current = 5.0;
+    let resistance = |t: f64| r_ref * (1.0 + alpha * (t - t_ref));
+    let p0 = current * current * resistance(t_amb);
+    let k = r_th * current * current * r_ref * alpha;
+    let (u_inf, tau_eff) = (r_th * p0 / (1.0 - k), tau / (1.0 - k));
+    let truth = |t: f64| t_amb + u_inf * (1.0 - (-t / tau_eff).exp());
+
+    let mut observer = TemperatureObserver::<T>::new(CoilParams::omni_v2(0));
+    assert!((from(observer.temperature()) - t_amb).abs() < tolerance);
+    let dt = 0.01;
+    let steps = 200_000; // 2000 s ≈ 3.2 τ'
+    let at_tau = (tau_eff / dt).round() as usize;
+    let mut worst: f64 = 0.0;
+    for n in 0..steps {
+        let t = n as f64 * dt;
+        let v = current * resistance(truth(t));
+        let observed = observer.update(to(v), to(current));
+        let Some(observed) = observed else {
+            panic!("a steady 5 A sample at t = {t} s gave no estimate");
+        };
+        let in_window = (n + 1).min(OBSERVER_WINDOW) as f64;
+        let centre = t - (in_window - 1.0) / 2.0 * dt;
+        worst = worst.max((from(observed) - truth(centre)).abs());
+        assert_eq!(observed, observer.temperature());
+        if n == at_tau {
+            // One time constant in: 1 − 1/e of the final rise (u∞ ≈ 39 K here).
+            let rise = (from(observed) - t_amb) / u_inf;
+            assert!(
+                (rise - (1.0 - (-1.0f64).exp())).abs() < 1e-3,
+                "rise {rise} at τ'"
+            );
+        }
+    }
+    assert!(worst < tolerance, "worst error {worst} K");
+    let end = from(observer.temperature());
+    let r_end = observer.resistance();
+
+    // Not taken: non-finite samples.
+    assert_eq!(observer.update(to(f64::NAN), to(current)), None);
+    assert_eq!(observer.update(to(1.0), to(f64::INFINITY)), None);
+    assert_eq!(observer.resistance(), r_end);
+    // Implausible: 100 V at 5 A is 20 Ω, far beyond copper at 250 °C; the estimate stands.
+    let mut hot = observer;
+    for _ in 0..2 * OBSERVER_WINDOW {
+        assert_eq!(hot.update(to(100.0), to(current)), None);
+    }
+    assert_eq!(hot.resistance(), r_end);
+    // A transient (the current stepping 5 → 10 A inside the window): no estimate.
+    let mut stepped = observer;
+    assert_eq!(stepped.update(to(10.0 * resistance(end)), to(10.0)), None);
+    assert_eq!(stepped.resistance(), r_end);
+    // Below the current gate (0.2 A RMS over a window of 0.1 A): no estimate.
+    let mut weak = TemperatureObserver::<T>::new(CoilParams::omni_v2(0));
+    for _ in 0..2 * OBSERVER_WINDOW {
+        assert_eq!(weak.update(to(0.1 * resistance(80.0)), to(0.1)), None);
+    }
+    assert!((from(weak.temperature()) - t_amb).abs() < tolerance);
+}
+
+#[test]
+fn temperature_observer_follows_the_first_order_step_response_f64() {
+    observer_follows_the_step_response::<f64>(1e-6);
+}
+
+#[test]
+fn temperature_observer_follows_the_first_order_step_response_f32() {
+    observer_follows_the_step_response::<f32>(5e-3);
+}

@@ -23,7 +23,7 @@ use std::fmt;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use magnetics::coil::{CoilParams, ResistanceEstimator, ThermalGuard};
+use magnetics::coil::{CoilParams, TemperatureObserver, ThermalGuard};
 use magnetics::dipole;
 use magnetics::sphere::{CoilCalibration, ForceLaw, ForceStatus};
 use nalgebra::{Matrix3, Vector3};
@@ -524,10 +524,9 @@ pub fn run<L: Link>(
     let coil_params: [CoilParams<f64>; 3] = core::array::from_fn(CoilParams::omni_v2);
     let mut guard =
         ThermalGuard::new(coil_params).map_err(|e| OmniError::Model(format!("{e:?}")))?;
-    // The firmware's estimator settings: a window of 32 frames, only while the current is
-    // steady (an inductive transient is not resistance).
-    let mut estimators: [ResistanceEstimator<f64, { firmware::omni::WINDOW }>; 3] =
-        core::array::from_fn(|_| ResistanceEstimator::new(0.2).with_max_ripple(0.05));
+    // The firmware's coil-temperature observer (magnetics::coil): a window of 32 frames, only
+    // while the current is steady (an inductive transient is not resistance).
+    let mut observers: [TemperatureObserver<f64>; 3] = coil_params.map(TemperatureObserver::new);
     let tool_moment = device.tool_moment;
     let mut tracker = Tracker::new(device, TrackerConfig::default());
     let mut app = options.app.clone();
@@ -618,13 +617,8 @@ pub fn run<L: Link>(
             let (field, overflow) = readings(frame);
             let measured = Vector3::from(frame.coils.map(|c| f64::from(c.current)));
             for (k, c) in frame.coils.iter().enumerate() {
-                let p = &coil_params[k];
-                if estimators[k].push(f64::from(c.voltage), f64::from(c.current))
-                    && let Some(r) = estimators[k].estimate()
-                    // Plausible for a copper coil (−40 to 250 °C), as the firmware checks.
-                    && (p.resistance(-40.0)..=p.resistance(250.0)).contains(&r)
-                {
-                    guard.set_temperature(k, p.temperature_from_resistance(r));
+                if let Some(t) = observers[k].update(f64::from(c.voltage), f64::from(c.current)) {
+                    guard.set_temperature(k, t);
                 }
             }
             let t = frame.timestamp_us as f64 * 1e-6;
