@@ -13,6 +13,7 @@
 //!   and brings both axes to a stop at their acceleration limit; a home switch that closes
 //!   outside homing latches [`Fault::StageLimit`].
 
+use magnetics::stage::StageLimits;
 use protocol::STAGE_AXES;
 use protocol::device::{ClampReason, ClampReport, Fault};
 
@@ -44,16 +45,18 @@ pub struct StageConfig {
 }
 
 impl StageConfig {
-    /// A MagPen-like stage: 80 steps/mm, 200 × 150 mm, 0.5 m/s, 5 m/s², homing at 20 mm/s,
-    /// 50 ms watchdog.
+    /// A MagPen-like stage: the limits of [`StageLimits::magpen`] (200 × 150 mm, 0.5 m/s,
+    /// 5 m/s², intensity 1; the host's MPCC plans within the same), 80 steps/mm, homing at
+    /// 20 mm/s, 50 ms watchdog.
     pub fn magpen() -> Self {
+        let limits = StageLimits::<f32>::magpen();
         Self {
             steps_per_m: [80_000.0; STAGE_AXES],
-            travel_m: [0.2, 0.15],
-            velocity_limit: 0.5,
-            acceleration_limit: 5.0,
+            travel_m: limits.travel,
+            velocity_limit: limits.velocity,
+            acceleration_limit: limits.acceleration,
             homing_velocity: 0.02,
-            intensity_limit: 1.0,
+            intensity_limit: limits.intensity_max,
             watchdog_timeout_us: 50_000,
         }
     }
@@ -358,6 +361,18 @@ pub struct NotHomed;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn magpen_stage_has_the_shared_limits() {
+        // The values of magnetics::stage::StageLimits::magpen, the same the MPCC plans with.
+        let c = StageConfig::magpen();
+        assert_eq!(c.travel_m, [0.2f32, 0.15]);
+        assert_eq!(
+            (c.velocity_limit, c.acceleration_limit, c.intensity_limit),
+            (0.5, 5.0, 1.0)
+        );
+        assert!(StageLoop::new(c).is_ok());
+    }
 
     /// Runs the step timer of both axes for `seconds`, with switches closed at position ≤ 0
     /// from an initial offset (the stage powered up `offset` steps from home).

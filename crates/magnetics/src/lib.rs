@@ -1,6 +1,7 @@
 //! Magnet physics shared by the firmware and the host.
 //!
-//! Every formula of the project lives here once, and both sides compile this same code:
+//! Every formula of the project lives here once (and the MagPen stage's limits, which both
+//! sides also need), and both sides compile this same code:
 //!
 //! | module | what it computes | thesis reference |
 //! |---|---|---|
@@ -8,6 +9,7 @@
 //! | [`magnet`] | the moment of a permanent magnet from its residual flux, volume and axis | Eq. "mpBold" |
 //! | [`pen`] | MagPen's in-plane actuation force `F_a = α F0 f0(d)` and the tilt term `f1(d)` | Eq. "Fa", "F0", appendix "Angle-aware dipole-dipole model" |
 //! | [`sphere`] | the spherical three-coil electromagnet: calibration `m_e = C·I`, the Omni-v1 force map, the Omni-v2 force law | Fig. "Algorithm to calculate desired forces", Eq. "force_me" |
+//! | [`stage`] | the MagPen stage's travel, speed, acceleration and intensity limits (shared by the firmware's stage loop and the MPCC) | — |
 //! | [`coil`] | copper resistance vs temperature, the first-order thermal model, the duty law and resistance estimate, the coil-temperature observer, the thermal power limiter | Eq. "control-law", section "Evaluation of EM heating" |
 //!
 //! # Conventions
@@ -28,6 +30,7 @@ pub mod dipole;
 pub mod magnet;
 pub mod pen;
 pub mod sphere;
+pub mod stage;
 
 use nalgebra::RealField;
 

@@ -23,6 +23,7 @@
 //! settles a few millimetres from the pen at a moderate intensity. The crate README derives this.
 
 use magnetics::pen::InPlaneModel;
+use magnetics::stage::StageLimits;
 use nalgebra::Vector2;
 
 use crate::path::Path;
@@ -127,15 +128,16 @@ pub struct Limits {
 }
 
 impl Limits {
-    /// The stage of `firmware::magpen::StageConfig::magpen()`: 200 × 150 mm, 0.5 m/s, 5 m/s²;
-    /// the intensity may ramp from 0 to 1 in 50 ms; progress up to 0.3 m/s.
+    /// The stage the firmware drives, [`StageLimits::magpen`] (200 × 150 mm, 0.5 m/s, 5 m/s²,
+    /// intensity up to 1); the intensity may ramp from 0 to 1 in 50 ms; progress up to 0.3 m/s.
     pub fn magpen() -> Self {
+        let stage = StageLimits::<f64>::magpen();
         Self {
             position_min: [0.0, 0.0],
-            position_max: [0.2, 0.15],
-            velocity: 0.5,
-            acceleration: 5.0,
-            intensity_max: 1.0,
+            position_max: stage.travel,
+            velocity: stage.velocity,
+            acceleration: stage.acceleration,
+            intensity_max: stage.intensity_max,
             intensity_rate: 20.0,
             progress_rate: 0.3,
         }
