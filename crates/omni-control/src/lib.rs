@@ -40,8 +40,7 @@ pub use app::{
 };
 pub use codes::{ForceOutcome, TrackStatus, force_name, track_name};
 pub use pipeline::{
-    ControlError, OmniPipeline, PipelineOptions, RESISTANCE_WINDOW, StepOutcome, coil_calibration,
-    readings, slew,
+    ControlError, OmniPipeline, PipelineOptions, StepOutcome, coil_calibration, readings, slew,
 };
 
 #[cfg(test)]

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use magnetics::coil::{CoilError, CoilParams, ResistanceEstimator, ThermalGuard};
+use magnetics::coil::{CoilError, CoilParams, TemperatureObserver, ThermalGuard};
 use magnetics::dipole;
 use magnetics::sphere::{CoilCalibration, ForceLaw, ForceStatus, SphereError};
 use nalgebra::{Matrix3, Vector3};
@@ -13,10 +13,6 @@ use protocol::device::OmniFrame;
 
 use crate::app::{Application, ToolState, cap_force};
 use crate::codes::{ForceOutcome, TrackStatus};
-
-/// The coil resistance estimators' window (frames): the firmware's (`firmware::omni::WINDOW`,
-/// checked equal by a host test), so host and board read the same coil temperatures.
-pub const RESISTANCE_WINDOW: usize = 32;
 
 /// The pipeline's limits.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -94,9 +90,8 @@ pub struct StepOutcome {
 pub struct OmniPipeline {
     options: PipelineOptions,
     law: ForceLaw<f64>,
-    coil_params: [CoilParams<f64>; 3],
     guard: ThermalGuard<f64, 3>,
-    estimators: [ResistanceEstimator<f64, RESISTANCE_WINDOW>; 3],
+    observers: [TemperatureObserver<f64>; 3],
     tracker: Tracker<f64>,
     tool_moment: f64,
     app: Box<dyn Application>,
@@ -128,17 +123,15 @@ impl OmniPipeline {
             ForceLaw::new(calibration, options.current_limit).map_err(ControlError::ForceLaw)?;
         let coil_params: [CoilParams<f64>; 3] = core::array::from_fn(CoilParams::omni_v2);
         let guard = ThermalGuard::new(coil_params).map_err(ControlError::Coil)?;
-        // The firmware's estimator settings: only while the current is steady (an inductive
-        // transient is not resistance).
-        let estimators =
-            core::array::from_fn(|_| ResistanceEstimator::new(0.2).with_max_ripple(0.05));
+        // The firmware's coil-temperature observer (magnetics::coil, the same code the board
+        // runs): its resistance estimate is taken only while the current is steady.
+        let observers = coil_params.map(TemperatureObserver::new);
         let tool_moment = device.tool_moment;
         Ok(Self {
             options,
             law,
-            coil_params,
             guard,
-            estimators,
+            observers,
             tracker: Tracker::new(device, TrackerConfig::default()),
             tool_moment,
             app,
@@ -179,15 +172,9 @@ impl OmniPipeline {
     pub fn step(&mut self, frame: &OmniFrame, now: Duration, answer: bool) -> StepOutcome {
         let (field, overflow) = readings(frame);
         let measured = Vector3::from(frame.coils.map(|c| f64::from(c.current)));
-        for (k, (estimator, c)) in self.estimators.iter_mut().zip(&frame.coils).enumerate() {
-            let p = &self.coil_params[k];
-            if estimator.push(f64::from(c.voltage), f64::from(c.current))
-                && let Some(r) = estimator.estimate()
-                // Plausible for a copper coil (−40 to 250 °C), as the firmware checks.
-                && (p.resistance(-40.0)..=p.resistance(250.0)).contains(&r)
-            {
-                self.guard
-                    .set_temperature(k, p.temperature_from_resistance(r));
+        for (k, (observer, c)) in self.observers.iter_mut().zip(&frame.coils).enumerate() {
+            if let Some(temperature) = observer.update(f64::from(c.voltage), f64::from(c.current)) {
+                self.guard.set_temperature(k, temperature);
             }
         }
         let t = frame.timestamp_us as f64 * 1e-6;

@@ -692,11 +692,6 @@ mod tests {
     }
 
     #[test]
-    fn the_pipeline_estimates_coil_resistance_over_the_firmware_window() {
-        assert_eq!(omni_control::RESISTANCE_WINDOW, firmware::omni::WINDOW);
-    }
-
-    #[test]
     fn frames_convert_counts_and_flags() {
         let mut frame = OmniFrame {
             seq: 1,
