@@ -256,7 +256,7 @@ fn a_board_fault_ends_the_run_in_the_safe_state() {
     let Err(OmniError::Fault(report, stats)) = result else {
         panic!("expected a fault, got {result:?}");
     };
-    assert!(report.contains("SensorFault"), "{report}");
+    assert!(format!("{report:?}").contains("SensorFault"), "{report:?}");
     assert!(stats.safe_state_commanded);
     assert_eq!(probe.commands.last(), Some(&[0.0; 3]));
     assert!(stats.faults >= 1);

@@ -21,7 +21,6 @@ pub mod cli;
 pub mod publish;
 mod sinks;
 
-use std::fmt;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -29,12 +28,7 @@ use magnetics::dipole;
 use nalgebra::Vector3;
 use omni_control::{ForceOutcome, OmniPipeline, PipelineOptions, TrackStatus};
 use omni_track::{Device, Sensor};
-use protocol::device::{DeviceKind, Fault, OmniFrame};
-use protocol::host::CoilCurrents;
-use protocol::{
-    Config, DeviceConfig, DeviceMessage, HostMessage, MagDataRate, MagRange, OmniConfig,
-    StreamDecoder,
-};
+use protocol::device::{FaultReport, OmniFrame};
 use sim::{OmniHand, OmniHandConfig, OmniSimConfig, VirtualOmni};
 
 /// The applications (moved to `omni-control`; re-exported for the CLI and the tests).
@@ -47,19 +41,13 @@ pub use omni_control::{
 pub use sinks::{OmniRecorder, POSE_LOG_HEADER, PoseLog, Sink};
 
 use crate::stats::Histogram;
-use board::handshake::ConnectError;
+use board::omni::{OmniSession, OmniSessionError, OmniSettings};
 use board::{Link, LinkError};
 
 /// The sensor frame period the loop is built for (the LIS3MDL's fastest rate, 1 kHz).
 pub const FRAME_PERIOD: Duration = Duration::from_millis(1);
 /// How often the loop figures go to the sinks (the status topic, the recording).
 pub const SINK_STATUS_PERIOD: Duration = Duration::from_millis(100);
-/// No frame for this long and the board counts as gone.
-pub const DEVICE_TIMEOUT: Duration = Duration::from_millis(200);
-/// The board's watchdog: it cuts the coils when no command came for this long, so no command
-/// is ever held longer — the thermal limiter plans every command for this hold time.
-pub const WATCHDOG: Duration = Duration::from_millis(50);
-
 /// What to run.
 #[derive(Clone, Debug)]
 pub struct OmniOptions {
@@ -79,40 +67,27 @@ pub struct OmniOptions {
 }
 
 /// Why the loop could not run or stopped early.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum OmniError {
-    /// The handshake failed.
-    Connect(ConnectError),
-    /// The board did not accept the configuration.
-    Configure(String),
+    /// The session did not start: the handshake or the configuration failed.
+    #[error("{0}")]
+    Connect(OmniSessionError),
     /// The tracker's device model is unusable.
+    #[error("device model: {0}")]
     Model(String),
     /// The control pipeline refused its settings or the device model.
+    #[error("{0}")]
     Control(omni_control::ControlError),
-    /// The board went away mid-run; zero currents were commanded (if the link still took
+    /// The board went away mid-run (the link failed, or no sensor frame for
+    /// [`board::omni::DEVICE_TIMEOUT`]); zero currents were commanded (if the link still took
     /// bytes) and the figures so far are attached.
-    Lost(LinkError, Box<OmniStats>),
-    /// The board latched a fault other than a watchdog trip; the run ended in the safe state.
-    Fault(String, Box<OmniStats>),
+    #[error("{0}; the coils were commanded off")]
+    Lost(OmniSessionError, Box<OmniStats>),
+    /// The board reported (or had latched) a fault other than a watchdog trip; the run ended
+    /// in the safe state.
+    #[error("the board reported a fault, stopped in the safe state: {0:?}")]
+    Fault(FaultReport, Box<OmniStats>),
 }
-
-impl fmt::Display for OmniError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Self::Connect(e) => write!(f, "{e}"),
-            Self::Configure(e) => write!(f, "configuring the Omni: {e}"),
-            Self::Model(e) => write!(f, "device model: {e}"),
-            Self::Control(e) => write!(f, "{e}"),
-            Self::Lost(e, _) => write!(f, "{e}; the coils were commanded off"),
-            Self::Fault(report, _) => write!(
-                f,
-                "the board reported a fault, stopped in the safe state: {report}"
-            ),
-        }
-    }
-}
-
-impl std::error::Error for OmniError {}
 
 impl OmniError {
     /// The figures of the run so far, when it got that far.
@@ -350,99 +325,6 @@ pub fn device_model(config: &OmniSimConfig) -> Result<Device<f64>, String> {
     Ok(device)
 }
 
-/// The board configuration the loop asks for: ±16 G (the tool saturates less), 1 kHz.
-fn board_config(current_limit: f64) -> Config {
-    Config {
-        watchdog_timeout_us: u32::try_from(WATCHDOG.as_micros()).unwrap_or(50_000),
-        status_period_ms: 0,
-        device: DeviceConfig::Omni(OmniConfig {
-            mag_range: MagRange::Gauss16,
-            mag_data_rate: MagDataRate::Fast1000,
-            current_limit: current_limit as f32,
-            max_coil_temperature: 60.0,
-        }),
-    }
-}
-
-/// Encodes and sends one message (frames always fit [`protocol::MAX_FRAME_LEN`]).
-pub(crate) fn send(link: &mut dyn Link, message: &HostMessage) -> Result<(), LinkError> {
-    let mut buf = [0u8; protocol::MAX_FRAME_LEN];
-    match protocol::encode(message, &mut buf) {
-        Ok(bytes) => link.send(bytes),
-        // Cannot happen for our own messages (sizes are checked at compile time); sending
-        // nothing is the safe reaction.
-        Err(_) => Ok(()),
-    }
-}
-
-/// Zero currents: the safe state.
-pub(crate) fn send_safe(link: &mut dyn Link, seq: u32) -> Result<(), LinkError> {
-    send(
-        link,
-        &HostMessage::SetCoilCurrents(CoilCurrents {
-            seq,
-            currents: [0.0; 3],
-        }),
-    )
-}
-
-/// Connects: handshake, configuration, and the board's fault state. A watchdog trip latched
-/// before we came (a previous host that stopped talking) is cleared; any other latched or
-/// reported fault ends the connection, with the coils commanded off. Returns the decoder the
-/// loop goes on with (it may hold the start of the board's next frame).
-pub(crate) fn connect(
-    link: &mut dyn Link,
-    current_limit: f64,
-) -> Result<StreamDecoder<DeviceMessage>, OmniError> {
-    let connected = board::handshake::connect(link, Some(DeviceKind::Omni), Duration::from_secs(2))
-        .map_err(OmniError::Connect)?;
-    let lost = |e: LinkError| OmniError::Configure(e.to_string());
-    send(link, &HostMessage::Configure(board_config(current_limit))).map_err(lost)?;
-    send(link, &HostMessage::RequestStatus).map_err(lost)?;
-    let deadline = Instant::now() + Duration::from_secs(1);
-    let mut decoder = StreamDecoder::<DeviceMessage>::new();
-    let mut bytes = connected.leftover;
-    let (mut acknowledged, mut status_seen) = (false, false);
-    let mut faults: Vec<Fault> = Vec::new();
-    loop {
-        for m in decoder.feed(&bytes) {
-            match m {
-                Ok(DeviceMessage::ConfigAck(_)) => acknowledged = true,
-                Ok(DeviceMessage::Status(st)) => {
-                    status_seen = true;
-                    faults.extend(st.latched_fault);
-                }
-                Ok(DeviceMessage::Fault(report)) => faults.push(report.fault),
-                _ => {}
-            }
-        }
-        if acknowledged && status_seen {
-            break;
-        }
-        if Instant::now() >= deadline {
-            return Err(OmniError::Configure(format!(
-                "{} did not acknowledge the configuration and report its status within 1 s",
-                link.name()
-            )));
-        }
-        bytes.clear();
-        link.receive(&mut bytes, deadline).map_err(lost)?;
-    }
-    if let Some(f) = faults.iter().find(|f| !matches!(f, Fault::Watchdog { .. })) {
-        let stats = OmniStats {
-            safe_state_commanded: send_safe(link, 0).is_ok(),
-            faults: faults.len() as u64,
-            last_fault: Some(format!("{f:?}")),
-            ..OmniStats::default()
-        };
-        return Err(OmniError::Fault(format!("{f:?}"), Box::new(stats)));
-    }
-    if !faults.is_empty() {
-        send(link, &HostMessage::ClearFault).map_err(lost)?;
-    }
-    Ok(decoder)
-}
-
 /// The virtual board's ground truth: the true tool position (m).
 pub type TruthFn<'a, L> = Box<dyn FnMut(&mut L) -> Option<Vector3<f64>> + 'a>;
 /// The latest external force intent (N).
@@ -477,6 +359,11 @@ impl<L> Default for Hooks<'_, L> {
 }
 
 /// Runs the loop on `link` until `stop`, `--duration`, a fault or the board going away.
+///
+/// The board's session ([`OmniSession`]) owns the rules: handshake, configuration, latched
+/// faults, watchdog trips cleared and counted, a fault or silence ending the run, commands
+/// clamped, zero currents on the way out. This is the driver: receive → `pipeline.step` →
+/// command → sinks.
 pub fn run<L: Link>(
     link: &mut L,
     device: Device<f64>,
@@ -484,108 +371,144 @@ pub fn run<L: Link>(
     stop: &AtomicBool,
     hooks: &mut Hooks<'_, L>,
 ) -> Result<OmniStats, OmniError> {
-    // The limits are checked (by the pipeline) before the board is touched.
-    let mut pipeline = OmniPipeline::new(
+    let settings = OmniSettings::live(options.current_limit);
+    // The limits are checked (by the pipeline) before the board is touched. The pipeline
+    // plans every command for the board's watchdog: no command is ever held longer.
+    let pipeline = OmniPipeline::new(
         device,
         PipelineOptions {
             max_force: options.max_force,
             current_limit: options.current_limit,
             slew_per_frame: options.slew_per_frame,
-            max_hold: WATCHDOG,
+            max_hold: settings.watchdog,
         },
         Box::new(options.app.clone()),
     )
     .map_err(OmniError::Control)?;
-    let mut decoder = connect(link, options.current_limit)?;
+    let mut session = OmniSession::connect(link, settings).map_err(refused)?;
+    let mut driver = Driver::new(pipeline, options);
+    let ended = driver.drive(&mut session, stop, hooks);
+    let stats = driver.finish(session, hooks);
+    match ended {
+        Ok(()) | Err(OmniSessionError::Link(LinkError::Ended { .. })) => Ok(stats),
+        Err(OmniSessionError::Fault { report, .. }) => {
+            Err(OmniError::Fault(report, Box::new(stats)))
+        }
+        Err(e) => Err(OmniError::Lost(e, Box::new(stats))),
+    }
+}
 
-    let mut stats = OmniStats::default();
-    let start = Instant::now();
-    let end = options
-        .duration
-        .map(|d| start + Duration::from_secs_f64(d.max(0.0)));
-    let mut next_status = options.status_every.map(|_| start);
-    let mut next_sink_status = start + SINK_STATUS_PERIOD;
-    let mut bytes = Vec::with_capacity(4096);
-    let mut last_frame_at = start;
-    let mut last_seq: Option<u32> = None;
-    let mut command_seq: u32 = 0;
-    let mut frames_in_batch: Vec<OmniFrame> = Vec::with_capacity(16);
+/// A session the board refused: a fault it reported or had latched is a safety stop with the
+/// figures of what happened (the session commanded the coils off); anything else, a failed
+/// connection.
+fn refused(e: OmniSessionError) -> OmniError {
+    match e {
+        OmniSessionError::Fault {
+            report,
+            safe_state_commanded,
+        } => {
+            let stats = OmniStats {
+                safe_state_commanded,
+                faults: 1,
+                last_fault: Some(format!("{report:?}")),
+                ..OmniStats::default()
+            };
+            OmniError::Fault(report, Box::new(stats))
+        }
+        e => OmniError::Connect(e),
+    }
+}
 
-    let result: Result<(), OmniError> = 'run: loop {
-        if stop.load(Ordering::Relaxed) || end.is_some_and(|e| Instant::now() >= e) {
-            break 'run Ok(());
+/// The loop's state between frames.
+struct Driver<'o> {
+    pipeline: OmniPipeline,
+    options: &'o OmniOptions,
+    stats: OmniStats,
+    start: Instant,
+    end: Option<Instant>,
+    next_status: Option<Instant>,
+    next_sink_status: Instant,
+    last_seq: Option<u32>,
+    command_seq: u32,
+    frames: Vec<OmniFrame>,
+}
+
+impl<'o> Driver<'o> {
+    fn new(pipeline: OmniPipeline, options: &'o OmniOptions) -> Self {
+        let start = Instant::now();
+        Self {
+            pipeline,
+            options,
+            stats: OmniStats::default(),
+            start,
+            end: options
+                .duration
+                .map(|d| start + Duration::from_secs_f64(d.max(0.0))),
+            next_status: options.status_every.map(|_| start),
+            next_sink_status: start + SINK_STATUS_PERIOD,
+            last_seq: None,
+            command_seq: 0,
+            frames: Vec::with_capacity(16),
         }
-        bytes.clear();
-        let wait_until = Instant::now() + 5 * FRAME_PERIOD;
-        match link.receive(&mut bytes, wait_until) {
-            Ok(()) => {}
-            Err(LinkError::Ended { .. }) => break 'run Ok(()),
-            Err(e) => break 'run Err(OmniError::Lost(e, Box::default())),
-        }
-        let received = Instant::now();
-        frames_in_batch.clear();
-        let mut fault: Option<String> = None;
-        for m in decoder.feed(&bytes) {
-            match m {
-                Ok(DeviceMessage::OmniFrame(f)) => frames_in_batch.push(f),
-                Ok(DeviceMessage::Fault(report)) => {
-                    stats.faults += 1;
-                    stats.last_fault = Some(format!("{report:?}"));
-                    if matches!(report.fault, Fault::Watchdog { .. }) {
-                        stats.watchdog_trips += 1;
-                        let _ = send(link, &HostMessage::ClearFault);
-                    } else {
-                        fault = Some(format!("{report:?}"));
-                    }
-                }
-                Ok(_) => {}
-                Err(_) => stats.bad_frames += 1,
+    }
+
+    /// Runs until `stop`, the duration, or the session ends (its error says why).
+    fn drive<L: Link>(
+        &mut self,
+        session: &mut OmniSession<&mut L>,
+        stop: &AtomicBool,
+        hooks: &mut Hooks<'_, L>,
+    ) -> Result<(), OmniSessionError> {
+        loop {
+            if stop.load(Ordering::Relaxed) || self.end.is_some_and(|e| Instant::now() >= e) {
+                return Ok(());
             }
-        }
-        if let Some(report) = fault {
-            break 'run Err(OmniError::Fault(report, Box::default()));
-        }
-        if frames_in_batch.is_empty() {
-            if received.duration_since(last_frame_at) > DEVICE_TIMEOUT {
-                break 'run Err(OmniError::Lost(
-                    LinkError::Lost {
-                        link: link.name(),
-                        reason: format!(
-                            "no sensor frame for {} ms",
-                            received.duration_since(last_frame_at).as_millis()
-                        ),
-                    },
-                    Box::default(),
-                ));
+            self.frames.clear();
+            let received = session.receive(&mut self.frames, Instant::now() + 5 * FRAME_PERIOD);
+            self.take_counters(session);
+            received?;
+            if self.frames.is_empty() {
+                continue;
             }
-            continue;
+            let received = Instant::now();
+            self.batch(session, hooks, received)?;
+            self.report(hooks, received);
         }
-        last_frame_at = received;
-        if pipeline.takes_intent()
+    }
+
+    /// The session's counters into the figures.
+    fn take_counters<L: Link>(&mut self, session: &OmniSession<L>) {
+        let c = session.counters();
+        self.stats.faults = c.faults;
+        self.stats.watchdog_trips = c.watchdog_trips;
+        self.stats.bad_frames = c.bad_frames;
+        self.stats.last_fault = c.last_fault.map(|r| format!("{r:?}"));
+    }
+
+    /// One batch of frames that arrived together: every frame is tracked and goes to the
+    /// sinks; only the newest is answered (older ones are already late), the others carry the
+    /// command in force.
+    fn batch<L: Link>(
+        &mut self,
+        session: &mut OmniSession<&mut L>,
+        hooks: &mut Hooks<'_, L>,
+        received: Instant,
+    ) -> Result<(), OmniSessionError> {
+        if self.pipeline.takes_intent()
             && let Some(f) = hooks.intent.as_mut().and_then(|i| i())
         {
-            pipeline.set_intent(f);
+            self.pipeline.set_intent(f);
         }
-        let received_ns = u64::try_from(received.duration_since(start).as_nanos()).unwrap_or(0);
-        let count = frames_in_batch.len();
-        for (k, frame) in frames_in_batch.iter().enumerate() {
-            stats.frames += 1;
-            if let Some(prev) = last_seq {
-                let gap = u64::from(frame.seq.wrapping_sub(prev)).saturating_sub(1);
-                // A gap beyond a second is a board restart, not a loss.
-                if gap < 1000 {
-                    stats.frames_missed += gap;
-                    stats.deadline_misses += gap;
-                }
-            }
-            last_seq = Some(frame.seq);
-            // Only the newest frame of a batch is answered: older ones are already late. Every
-            // frame is tracked and goes to the sinks; unanswered, it carries the command in
-            // force.
+        let received_ns = nanos(received.duration_since(self.start));
+        let frames = std::mem::take(&mut self.frames);
+        let count = frames.len();
+        let mut result = Ok(());
+        for (k, frame) in frames.iter().enumerate() {
+            self.count_frame(frame);
             let answer = k + 1 == count;
-            let step = pipeline.step(frame, start.elapsed(), answer);
-            stats.tracked[usize::from(step.status.code())] += 1;
-            stats.last_position = step.pose.map(|p| p.0);
+            let step = self.pipeline.step(frame, self.start.elapsed(), answer);
+            self.stats.tracked[usize::from(step.status.code())] += 1;
+            self.stats.last_position = step.pose.map(|p| p.0);
             let mut outcome = FrameOutcome {
                 frame: *frame,
                 field: step.field,
@@ -600,84 +523,113 @@ pub fn run<L: Link>(
                 force_commanded: Vector3::zeros(),
                 currents: step.currents,
                 force_status: ForceOutcome::Zero,
-                command_seq,
+                command_seq: self.command_seq,
                 latency_ns: 0,
             };
-            if !answer {
-                for s in hooks.sinks.iter_mut() {
-                    s.frame(&outcome);
-                }
-                continue;
+            if answer && let Err(e) = self.answer(session, hooks, &step, received, &mut outcome) {
+                result = Err(e.into());
+                break;
             }
-            if let (Some(e), Some((p, _))) = (hooks.truth.as_mut().and_then(|t| t(link)), step.pose)
-            {
-                stats
-                    .tracking_error
-                    .get_or_insert_with(|| Histogram::new(1e-6, 0.2))
-                    .record((e - p).norm());
-            }
-            let currents = step.currents;
-            command_seq = command_seq.wrapping_add(1);
-            let command = HostMessage::SetCoilCurrents(CoilCurrents {
-                seq: command_seq,
-                currents: currents.map(|c| c as f32),
-            });
-            if let Err(e) = send(link, &command) {
-                break 'run Err(OmniError::Lost(e, Box::default()));
-            }
-            let sent = Instant::now();
-            stats.commands += 1;
-            stats.force_status[usize::from(step.force.code())] += 1;
-            let latency = sent.duration_since(received);
-            stats.latency.record(latency.as_secs_f64());
-            if latency > FRAME_PERIOD {
-                stats.deadline_misses += 1;
-            }
-            stats.coil_temperature_c = pipeline.coil_temperatures();
-            outcome.answered = true;
-            outcome.force_requested = step.force_requested;
-            outcome.force_commanded = step.force_commanded;
-            outcome.force_status = step.force;
-            outcome.command_seq = command_seq;
-            outcome.latency_ns = u64::try_from(latency.as_nanos()).unwrap_or(u64::MAX);
             for s in hooks.sinks.iter_mut() {
                 s.frame(&outcome);
             }
         }
-        stats.wall_s = start.elapsed().as_secs_f64();
-        if let (Some(every), Some(due)) = (options.status_every, next_status)
+        self.frames = frames;
+        result
+    }
+
+    /// Counts a frame and the frames the board numbered before it that never arrived.
+    fn count_frame(&mut self, frame: &OmniFrame) {
+        self.stats.frames += 1;
+        if let Some(prev) = self.last_seq {
+            let gap = u64::from(frame.seq.wrapping_sub(prev)).saturating_sub(1);
+            // A gap beyond a second is a board restart, not a loss.
+            if gap < 1000 {
+                self.stats.frames_missed += gap;
+                self.stats.deadline_misses += gap;
+            }
+        }
+        self.last_seq = Some(frame.seq);
+    }
+
+    /// Commands the newest frame's currents and fills in what was sent.
+    fn answer<L: Link>(
+        &mut self,
+        session: &mut OmniSession<&mut L>,
+        hooks: &mut Hooks<'_, L>,
+        step: &omni_control::StepOutcome,
+        received: Instant,
+        outcome: &mut FrameOutcome,
+    ) -> Result<(), LinkError> {
+        if let (Some(truth), Some((p, _))) = (
+            hooks.truth.as_mut().and_then(|t| t(session.link_mut())),
+            step.pose,
+        ) {
+            self.stats
+                .tracking_error
+                .get_or_insert_with(|| Histogram::new(1e-6, 0.2))
+                .record((truth - p).norm());
+        }
+        self.command_seq = session.command(step.currents)?;
+        let latency = received.elapsed();
+        self.stats.commands += 1;
+        self.stats.force_status[usize::from(step.force.code())] += 1;
+        self.stats.latency.record(latency.as_secs_f64());
+        if latency > FRAME_PERIOD {
+            self.stats.deadline_misses += 1;
+        }
+        self.stats.coil_temperature_c = self.pipeline.coil_temperatures();
+        outcome.answered = true;
+        outcome.force_requested = step.force_requested;
+        outcome.force_commanded = step.force_commanded;
+        outcome.force_status = step.force;
+        outcome.command_seq = self.command_seq;
+        outcome.latency_ns = u64::try_from(latency.as_nanos()).unwrap_or(u64::MAX);
+        Ok(())
+    }
+
+    /// The status line (every `status_every`) and the sinks' figures (every
+    /// [`SINK_STATUS_PERIOD`]).
+    fn report<L>(&mut self, hooks: &mut Hooks<'_, L>, received: Instant) {
+        self.stats.wall_s = self.start.elapsed().as_secs_f64();
+        if let (Some(every), Some(due)) = (self.options.status_every, self.next_status)
             && Instant::now() >= due
         {
             if let Some(line) = hooks.status.as_mut() {
-                line(&stats.status_line());
+                line(&self.stats.status_line());
             }
-            next_status = Some(due + Duration::from_secs_f64(every));
+            self.next_status = Some(due + Duration::from_secs_f64(every));
         }
-        if Instant::now() >= next_sink_status {
+        if Instant::now() >= self.next_sink_status {
+            let received_ns = nanos(received.duration_since(self.start));
             for s in hooks.sinks.iter_mut() {
-                s.status(received_ns, &stats);
+                s.status(received_ns, &self.stats);
             }
-            next_sink_status += SINK_STATUS_PERIOD;
+            self.next_sink_status += SINK_STATUS_PERIOD;
         }
-    };
-
-    // The safe state first, whatever happened.
-    stats.safe_state_commanded = send_safe(link, command_seq.wrapping_add(1)).is_ok();
-    stats.wall_s = start.elapsed().as_secs_f64();
-    for s in hooks.sinks.iter_mut() {
-        s.status(
-            u64::try_from(start.elapsed().as_nanos()).unwrap_or(0),
-            &stats,
-        );
     }
-    match result {
-        Ok(()) => Ok(stats),
-        Err(OmniError::Lost(e, _)) => Err(OmniError::Lost(e, Box::new(stats))),
-        Err(OmniError::Fault(r, _)) => Err(OmniError::Fault(r, Box::new(stats))),
-        Err(e) => Err(e),
+
+    /// The safe state first, whatever happened; then the last figures to the sinks.
+    fn finish<L: Link>(
+        mut self,
+        session: OmniSession<&mut L>,
+        hooks: &mut Hooks<'_, L>,
+    ) -> OmniStats {
+        self.take_counters(&session);
+        self.stats.safe_state_commanded = session.finish();
+        self.stats.wall_s = self.start.elapsed().as_secs_f64();
+        let now_ns = nanos(self.start.elapsed());
+        for s in hooks.sinks.iter_mut() {
+            s.status(now_ns, &self.stats);
+        }
+        self.stats
     }
 }
 
+/// A duration in whole nanoseconds (0 if it does not fit).
+fn nanos(d: Duration) -> u64 {
+    u64::try_from(d.as_nanos()).unwrap_or(0)
+}
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -704,7 +656,7 @@ mod tests {
             field_counts: [[0; 3]; 8],
             overflow: protocol::device::OverflowFlags(1 << (3 * 2 + 1)),
             stale: 0,
-            range: MagRange::Gauss16,
+            range: protocol::MagRange::Gauss16,
             coils: [protocol::device::CoilSample {
                 voltage: 0.0,
                 current: 0.0,
