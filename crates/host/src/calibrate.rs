@@ -33,6 +33,7 @@ use protocol::MAGNETOMETER_COUNT;
 use protocol::device::OmniFrame;
 use sim::VirtualOmni;
 
+use crate::error::{FileError, HapticsError};
 use crate::omni;
 use board::omni::{OmniSession, OmniSessionError, OmniSettings};
 use board::serial::SerialLink;
@@ -833,14 +834,14 @@ struct OutFile {
 }
 
 impl OutFile {
-    fn check(path: &std::path::Path) -> Result<Self, String> {
+    fn check(path: &std::path::Path) -> Result<Self, FileError> {
         let existed = path.exists();
         std::fs::OpenOptions::new()
             .write(true)
             .create(true)
             .truncate(false)
             .open(path)
-            .map_err(|e| format!("--out {}: cannot write: {e}", path.display()))?;
+            .map_err(|e| FileError::new("--out", path, format!("cannot write: {e}")))?;
         Ok(Self {
             path: path.to_path_buf(),
             created: !existed,
@@ -848,9 +849,9 @@ impl OutFile {
         })
     }
 
-    fn write(&mut self, text: &str) -> Result<(), String> {
+    fn write(&mut self, text: &str) -> Result<(), FileError> {
         std::fs::write(&self.path, text)
-            .map_err(|e| format!("--out {}: cannot write: {e}", self.path.display()))?;
+            .map_err(|e| FileError::new("--out", &self.path, format!("cannot write: {e}")))?;
         self.done = true;
         Ok(())
     }
@@ -866,7 +867,7 @@ impl Drop for OutFile {
 
 /// Runs `haptics calibrate`; the summary (JSON, for stdout) or what went wrong. Residual lines,
 /// prompts and progress bars go to stderr.
-pub fn run_cli(args: &CalibrateArgs, stop: &AtomicBool) -> Result<serde_json::Value, String> {
+pub fn run_cli(args: &CalibrateArgs, stop: &AtomicBool) -> Result<serde_json::Value, HapticsError> {
     let options = CalibrateOptions {
         seconds_per_step: args.seconds_per_step,
         current: args.current,
@@ -874,24 +875,28 @@ pub fn run_cli(args: &CalibrateArgs, stop: &AtomicBool) -> Result<serde_json::Va
         assume_yes: args.yes,
         settle: SETTLE,
     };
-    options.validate().map_err(|e| e.to_string())?;
+    options.validate()?;
     if args.fast && args.device != "sim" {
-        return Err(format!(
+        return Err(HapticsError::Usage(format!(
             "--fast: only with --device sim (the board {} runs in real time)",
             args.device
-        ));
+        )));
     }
     let start = match &args.start {
-        Some(path) => std::fs::read_to_string(path)
-            .map_err(|e| e.to_string())
-            .and_then(|t| omni_track::io::parse_device(&t).map_err(|e| e.to_string()))
-            .map_err(|e| format!("--start {}: {e}", path.display()))?,
-        None => omni::device_model(&sim::OmniSimConfig::omni_v2())?,
+        Some(path) => {
+            let text =
+                std::fs::read_to_string(path).map_err(|e| FileError::new("--start", path, e))?;
+            omni_track::io::parse_device(&text)
+                .map_err(|e| FileError::new("--start", path, e.to_string()))?
+        }
+        None => {
+            omni::device_model(&sim::OmniSimConfig::omni_v2()).map_err(omni::OmniError::Model)?
+        }
     };
     let mut out = OutFile::check(&args.out)?;
     let mut say = |line: &str| eprintln!("{line}");
     let result = if args.device == "sim" {
-        let board = omni::virtual_omni(args.seed)?;
+        let board = omni::virtual_omni(args.seed).map_err(HapticsError::VirtualBoard)?;
         if args.fast {
             calibrate(
                 &mut SteppedLink::fast(board),
@@ -910,10 +915,10 @@ pub fn run_cli(args: &CalibrateArgs, stop: &AtomicBool) -> Result<serde_json::Va
             )
         }
     } else {
-        let mut link = SerialLink::open(&args.device).map_err(|e| format!("--device {e}"))?;
+        let mut link = SerialLink::open(&args.device)?;
         calibrate(&mut link, start, &options, Some(stop), &mut say)
     };
-    let calibration = result.map_err(|e| e.to_string())?;
+    let calibration = result?;
     out.write(&omni_track::io::device_to_json(&calibration.device))?;
     eprintln!("wrote {}", args.out.display());
     Ok(serde_json::json!({

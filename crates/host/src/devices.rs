@@ -290,14 +290,14 @@ pub fn to_json(reports: &[PortReport]) -> serde_json::Value {
     serde_json::Value::Array(ports)
 }
 
-/// What `haptics devices` prints, and the error that makes it exit with status 2 (a port
-/// named on the command line that shows no board).
+/// What `haptics devices` prints, and the error (a bad flag, or a port named on the command
+/// line that shows no board).
 #[derive(Debug)]
 pub struct DevicesOutcome {
     /// For stdout.
     pub stdout: String,
-    /// For stderr, with exit status 2.
-    pub error: Option<String>,
+    /// For stderr, with its exit status.
+    pub error: Option<crate::error::HapticsError>,
 }
 
 /// `haptics devices`.
@@ -305,10 +305,10 @@ pub fn run_cli(args: &DevicesArgs) -> DevicesOutcome {
     if !(args.timeout.is_finite() && args.timeout > 0.0 && args.timeout <= 600.0) {
         return DevicesOutcome {
             stdout: String::new(),
-            error: Some(format!(
+            error: Some(crate::error::HapticsError::Usage(format!(
                 "--timeout {}: must be a positive number of seconds (at most 600)",
                 args.timeout
-            )),
+            ))),
         };
     }
     let reports = list(&args.paths, Duration::from_secs_f64(args.timeout));
@@ -317,21 +317,20 @@ pub fn run_cli(args: &DevicesArgs) -> DevicesOutcome {
     } else {
         to_text(&reports)
     };
-    let failures: Vec<String> = if args.paths.is_empty() {
+    let failures: Vec<(String, ProbeError)> = if args.paths.is_empty() {
         Vec::new()
     } else {
         reports
-            .iter()
-            .filter_map(|r| match &r.probe {
-                Probe::Failed(ProbeError::Open(e)) => Some(e.to_string()),
-                Probe::Failed(e) => Some(format!("{}: {e}", r.path)),
+            .into_iter()
+            .filter_map(|r| match r.probe {
+                Probe::Failed(e) => Some((r.path, e)),
                 _ => None,
             })
             .collect()
     };
     DevicesOutcome {
         stdout,
-        error: (!failures.is_empty()).then(|| failures.join("; ")),
+        error: (!failures.is_empty()).then_some(crate::error::HapticsError::Devices(failures)),
     }
 }
 
@@ -350,7 +349,7 @@ mod tests {
             out.stdout
                 .contains("/dev/nonexistent-haptics  [serial]  no board: ")
         );
-        assert!(out.error.unwrap().contains("no such port"));
+        assert!(out.error.unwrap().to_string().contains("no such port"));
     }
 
     #[test]

@@ -1198,19 +1198,20 @@ impl DigitizerSummary {
 
 /// `haptics digitizer`: lists the event devices (no `--device`), or prints every sample of one
 /// to `out` until `--duration`, `stop`, or the end of a file; returns the summary (`None` for a
-/// listing) or the message for exit status 2.
+/// listing) or what went wrong.
 pub fn run_cli(
     args: &DigitizerArgs,
     stop: &AtomicBool,
     out: &mut dyn Write,
-) -> Result<Option<DigitizerSummary>, String> {
-    let werr = |e: io::Error| format!("cannot write the output: {e}");
-    crate::flags::positive_seconds("--duration", args.duration)?;
+) -> Result<Option<DigitizerSummary>, crate::error::HapticsError> {
+    use crate::error::HapticsError;
+    let werr = HapticsError::Output;
+    crate::flags::usage(crate::flags::positive_seconds("--duration", args.duration))?;
     let Some(device) = &args.device else {
         list_cli(Path::new("/dev/input"), args.json, out).map_err(werr)?;
         return Ok(None);
     };
-    let mut pen = EvdevPen::open(device, &args.map.options()).map_err(|e| e.to_string())?;
+    let mut pen = EvdevPen::open(device, &args.map.options())?;
     if !args.json {
         describe_source(&pen, out).map_err(werr)?;
     }
@@ -1221,7 +1222,7 @@ pub fn run_cli(
     let (mut first, mut last) = (None::<u64>, 0u64);
     loop {
         samples.clear();
-        let n = pen.poll_samples(&mut samples).map_err(|e| e.to_string())?;
+        let n = pen.poll_samples(&mut samples)?;
         for s in &samples {
             let t0 = *first.get_or_insert(s.raw.time_us);
             last = s.raw.time_us;

@@ -149,8 +149,8 @@ pub fn run(args: &EchoArgs, stop: &AtomicBool) -> Result<EchoSummary, EchoError>
 }
 
 /// `haptics echo` from the command line: runs until `stop` (Ctrl-C), reports on stderr.
-pub fn run_cli(args: &EchoArgs, stop: &AtomicBool) -> Result<(), String> {
-    let summary = run(args, stop).map_err(|e| e.to_string())?;
+pub fn run_cli(args: &EchoArgs, stop: &AtomicBool) -> Result<(), crate::error::HapticsError> {
+    let summary = run(args, stop)?;
     eprintln!(
         "haptics echo: {} samples, {} missed",
         summary.printed, summary.missed

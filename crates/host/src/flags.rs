@@ -50,3 +50,28 @@ impl RunArgs {
         (self.status_every > 0.0).then_some(self.status_every)
     }
 }
+
+/// What a live run gives `main`: the summary (if the loop ran: a fault or a lost board still
+/// ends with the figures so far) and the error (if any).
+#[derive(Debug, Default)]
+pub struct Outcome {
+    /// The exit summary as JSON.
+    pub summary: Option<serde_json::Value>,
+    /// Why the run failed.
+    pub error: Option<crate::error::HapticsError>,
+}
+
+impl Outcome {
+    /// A run that failed before its loop started.
+    pub fn failed(error: impl Into<crate::error::HapticsError>) -> Self {
+        Self {
+            summary: None,
+            error: Some(error.into()),
+        }
+    }
+}
+
+/// `Err(HapticsError::Usage)` with the message of a rejected flag value.
+pub fn usage<T>(r: Result<T, String>) -> Result<T, crate::error::HapticsError> {
+    r.map_err(crate::error::HapticsError::Usage)
+}

@@ -1,10 +1,13 @@
 //! `haptics`: run a shared-control device live. See the crate README.
+#![warn(clippy::too_many_lines)]
 
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Parser, Subcommand};
+use host::error::HapticsError;
+use host::flags::Outcome;
 
 #[derive(Parser)]
 #[command(
@@ -32,7 +35,7 @@ enum Command {
     /// A recording replayed, every stage republished on the IPC topics: Omni (the recorded
     /// frames as the board, re-tracked; `--app` re-runs control) or MagPen (the recorded pen
     /// on the virtual MagPen, the guidance re-run: `--controller`).
-    Replay(host::omni::cli::ReplayArgs),
+    Replay(host::replay_cli::ReplayArgs),
     /// Omni: calibrate background, coil maps and tool moment; writes the tracker's DEVICE.json.
     Calibrate(host::calibrate::CalibrateArgs),
     /// MagPen: pen samples → Kalman → MPCC (or a baseline) → stage and electromagnet.
@@ -42,7 +45,7 @@ enum Command {
 /// A flag that Ctrl-C (SIGINT), SIGTERM or SIGHUP sets: the loops check it and end cleanly
 /// (safe state first, recording finished). A second signal exits at once (status 130), for a
 /// run that does not end: the board's watchdog then turns the coils off.
-fn stop_on_signal() -> Result<Arc<AtomicBool>, String> {
+fn stop_on_signal() -> Result<Arc<AtomicBool>, HapticsError> {
     let stop = Arc::new(AtomicBool::new(false));
     let flag = Arc::clone(&stop);
     ctrlc::set_handler(move || {
@@ -50,41 +53,33 @@ fn stop_on_signal() -> Result<Arc<AtomicBool>, String> {
             eprintln!("haptics: second interrupt: exiting now");
             std::process::exit(130);
         }
-    })
-    .map_err(|e| format!("cannot install the Ctrl-C handler: {e}"))?;
+    })?;
     Ok(stop)
 }
 
 /// Prints a loop's JSON summary (when it ran) and returns its error.
-fn finish(outcome: host::omni::cli::Outcome) -> Result<(), String> {
+fn finish(outcome: Outcome) -> Result<(), HapticsError> {
     if let Some(summary) = outcome.summary {
-        let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
-        println!("{text}");
+        print_json(&summary)?;
     }
     outcome.error.map_or(Ok(()), Err)
 }
 
-fn run(cli: Cli) -> Result<(), String> {
+fn print_json(value: &serde_json::Value) -> Result<(), HapticsError> {
+    let text = serde_json::to_string_pretty(value)?;
+    println!("{text}");
+    Ok(())
+}
+
+fn run(cli: Cli) -> Result<(), HapticsError> {
     match cli.command {
-        Command::Echo(args) => {
-            let stop = stop_on_signal()?;
-            host::echo::run_cli(&args, &stop)
-        }
+        Command::Echo(args) => host::echo::run_cli(&args, &*stop_on_signal()?),
         Command::Calibrate(args) => {
-            let stop = stop_on_signal()?;
-            let summary = host::calibrate::run_cli(&args, &stop)?;
-            let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
-            println!("{text}");
-            Ok(())
+            let summary = host::calibrate::run_cli(&args, &*stop_on_signal()?)?;
+            print_json(&summary)
         }
-        Command::Replay(args) => {
-            let stop = stop_on_signal()?;
-            finish(host::omni::cli::run_replay(&args, &stop))
-        }
-        Command::Omni(args) => {
-            let stop = stop_on_signal()?;
-            finish(host::omni::cli::run_cli(&args, &stop))
-        }
+        Command::Replay(args) => finish(host::replay_cli::run_cli(&args, &*stop_on_signal()?)),
+        Command::Omni(args) => finish(host::omni::cli::run_cli(&args, &*stop_on_signal()?)),
         Command::Devices(args) => {
             let outcome = host::devices::run_cli(&args);
             print!("{}", outcome.stdout);
@@ -110,25 +105,24 @@ fn run(cli: Cli) -> Result<(), String> {
                 // The first line on stdout: the port hosts open (tests read it).
                 println!("{path}");
                 let _ = std::io::Write::flush(&mut std::io::stdout());
-            })
-            .map_err(|e| e.to_string())?;
+            })?;
             eprintln!("{}", report.to_json());
             Ok(())
         }
-        Command::Magpen(args) => {
-            let stop = stop_on_signal()?;
-            finish(host::magpen::cli::run_cli(&args, &stop))
-        }
+        Command::Magpen(args) => finish(host::magpen::cli::run_cli(&args, &*stop_on_signal()?)),
     }
 }
 
+/// Exit status: 0 success, 1 runtime failure, 2 usage error (clap's own, or a flag value
+/// rejected after parsing), 3 safety stop (the board reported a fault or was lost mid-run;
+/// its outputs were commanded off). See [`host::error`].
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("haptics: {e}");
-            ExitCode::from(2)
+            ExitCode::from(e.exit_code())
         }
     }
 }

@@ -21,7 +21,7 @@ use protocol::{Config, DeviceMessage, HostMessage, MagRange, PROTOCOL_VERSION, S
 use board::{Link, LinkError};
 
 /// How fast a recording plays.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Pace {
     /// At the pace it was recorded (device timestamps).
     Recorded,

@@ -125,7 +125,7 @@ impl fmt::Display for HostError {
                 f,
                 "IPC: {e} (another haptics on this root? --no-ipc runs without)"
             ),
-            Self::Open(device, e) => write!(f, "--device {device}: {e}"),
+            Self::Open(_, e) => write!(f, "--device {e}"),
             Self::Connect(e) => write!(f, "MagPen board: {e}"),
             Self::Digitizer(e) => write!(f, "digitizer: {e}"),
             Self::Fault(report, _) => write!(
@@ -283,6 +283,8 @@ struct Stroke {
 /// Runs the live loop on `board` with pen readings from `pen` until the duration ends or
 /// `stop` is set; `status` receives a line every `status_every` seconds. The board is homed
 /// first (a real board takes seconds), then strokes follow one another.
+// TODO(issue 16): split into a `Loop` with one method per part of a tick.
+#[allow(clippy::too_many_lines)]
 pub fn run<L: Link, P: PenSource<L>>(
     mut link: StageSession<L>,
     pen: &mut P,
@@ -648,6 +650,36 @@ pub fn run<L: Link, P: PenSource<L>>(
         Some(HostError::Lost(why, _)) => Err(HostError::Lost(why, Box::new(stats))),
         Some(e) => Err(e),
         None => Ok(stats),
+    }
+}
+
+/// The reference: `--path` (an SVG is centred on the stage; `svg_scale` metres per user
+/// unit), `--shape`, or the dog.
+pub fn reference(
+    path: Option<&std::path::Path>,
+    svg_scale: f64,
+    shape: Option<mpcc::path::Shape>,
+) -> Result<Path, crate::error::FileError> {
+    match (path, shape) {
+        (Some(file), _) => Path::load_reference(file, svg_scale)
+            .map_err(|e| crate::error::FileError::new("--path", file, e)),
+        (None, Some(s)) => Ok(Path::shape(s)),
+        (None, None) => Ok(Path::shape(mpcc::path::Shape::Dog)),
+    }
+}
+
+/// The loop's result for `main`: a fault or a lost board still ends with the figures of the
+/// run so far.
+pub fn outcome(result: Result<LoopStats, HostError>) -> crate::flags::Outcome {
+    match result {
+        Ok(stats) => crate::flags::Outcome {
+            summary: Some(stats.to_json()),
+            error: None,
+        },
+        Err(e) => crate::flags::Outcome {
+            summary: e.stats().map(LoopStats::to_json),
+            error: Some(e.into()),
+        },
     }
 }
 

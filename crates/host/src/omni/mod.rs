@@ -18,6 +18,7 @@
 //! commanded first.
 
 pub mod cli;
+pub mod live;
 pub mod publish;
 mod sinks;
 

@@ -168,6 +168,8 @@ pub enum ServeError {
     Options(String),
     /// The board could not be built.
     Board(String),
+    /// `--path` cannot be read.
+    Path(crate::error::FileError),
     /// No pseudo-terminal could be created.
     Pty(String),
     /// `--link` could not be created.
@@ -198,6 +200,7 @@ impl fmt::Display for ServeError {
         match self {
             Self::Options(e) => f.write_str(e),
             Self::Board(e) => write!(f, "cannot build the board: {e}"),
+            Self::Path(e) => write!(f, "{e}"),
             Self::Pty(e) => write!(f, "cannot create a pseudo-terminal: {e}"),
             Self::Link { path, reason } => write!(f, "--link {}: {reason}", path.display()),
             Self::Tablet { path, reason } => write!(f, "--tablet {}: {reason}", path.display()),
@@ -278,8 +281,8 @@ pub fn run_cli(
             serve(board, args, stop, ready)
         }
         BoardKind::MagPen => {
-            let reference = crate::magpen::cli::load_path(args.path.as_deref(), 1e-3, args.shape)
-                .map_err(ServeError::Options)?;
+            let reference = crate::magpen::reference(args.path.as_deref(), 1e-3, args.shape)
+                .map_err(ServeError::Path)?;
             let board = magpen::ServedMagPen::new(
                 &reference,
                 args.user,

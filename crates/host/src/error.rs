@@ -1,0 +1,181 @@
+//! [`HapticsError`]: every way a `haptics` subcommand fails, and the exit code it gives.
+//!
+//! The exit codes, the same for every binary of the workspace:
+//!
+//! | code | meaning |
+//! |---|---|
+//! | 0 | success |
+//! | 1 | runtime failure: a file, a port, a board, the bus did not do what was needed |
+//! | 2 | usage error: a flag clap rejects, or a flag value the program rejects after parsing |
+//! | 3 | safety stop: the board reported a fault, or it was lost or fell silent mid-run; its outputs (coils, magnet) were commanded off |
+
+use std::path::PathBuf;
+
+use board::omni::OmniSessionError;
+use board::{LinkError, StageSessionError};
+
+use crate::calibrate::CalibrateError;
+use crate::devices::ProbeError;
+use crate::digitizer::DigitizerError;
+use crate::echo::EchoError;
+use crate::magpen::HostError;
+use crate::omni::OmniError;
+use crate::replay::ReplayError;
+use crate::virtual_board::ServeError;
+
+/// What an error means for the program's exit status.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ExitKind {
+    /// A flag clap rejects, or a flag value the program rejects after parsing: exit 2.
+    Usage,
+    /// A file, a port, a board or the bus did not do what was needed: exit 1.
+    Runtime,
+    /// The board reported a fault, or was lost or fell silent mid-run; its outputs were
+    /// commanded off: exit 3.
+    SafetyStop,
+}
+
+impl ExitKind {
+    /// The exit code.
+    #[must_use]
+    pub fn code(self) -> u8 {
+        match self {
+            Self::Runtime => 1,
+            Self::Usage => 2,
+            Self::SafetyStop => 3,
+        }
+    }
+}
+
+/// An input file named on the command line that cannot be used (read, parsed or created).
+#[derive(Debug, thiserror::Error)]
+#[error("{flag} {}: {source}", path.display())]
+pub struct FileError {
+    /// The flag that names it (`--calibration`, `--record`, …).
+    pub flag: &'static str,
+    /// The file.
+    pub path: PathBuf,
+    /// What went wrong.
+    pub source: Box<dyn std::error::Error + Send + Sync>,
+}
+
+impl FileError {
+    /// `flag path: source`.
+    pub fn new(
+        flag: &'static str,
+        path: impl Into<PathBuf>,
+        source: impl Into<Box<dyn std::error::Error + Send + Sync>>,
+    ) -> Self {
+        Self {
+            flag,
+            path: path.into(),
+            source: source.into(),
+        }
+    }
+}
+
+/// Why a `haptics` subcommand failed.
+#[derive(Debug, thiserror::Error)]
+pub enum HapticsError {
+    /// A flag value rejected after parsing (says which and why).
+    #[error("{0}")]
+    Usage(String),
+    /// An input or output file named by a flag.
+    #[error(transparent)]
+    File(#[from] FileError),
+    /// `haptics omni`.
+    #[error(transparent)]
+    Omni(#[from] OmniError),
+    /// `haptics magpen` (and a MagPen recording replayed).
+    #[error(transparent)]
+    MagPen(#[from] HostError),
+    /// `haptics calibrate`.
+    #[error(transparent)]
+    Calibrate(#[from] CalibrateError),
+    /// `haptics virtual-board`.
+    #[error(transparent)]
+    Serve(#[from] ServeError),
+    /// `haptics echo`.
+    #[error(transparent)]
+    Echo(#[from] EchoError),
+    /// `haptics digitizer`.
+    #[error(transparent)]
+    Digitizer(#[from] DigitizerError),
+    /// `haptics devices`: the ports named that show no board (each with its reason).
+    #[error("{}", .0.iter().map(|(path, e)| match e {
+        ProbeError::Open(e) => e.to_string(),
+        e => format!("{path}: {e}"),
+    }).collect::<Vec<_>>().join("; "))]
+    Devices(Vec<(String, ProbeError)>),
+    /// A recording that cannot be replayed.
+    #[error("{what}: {source}")]
+    Replay {
+        /// The recording, as the command line named it.
+        what: String,
+        /// Why not.
+        source: ReplayError,
+    },
+    /// The IPC bus could not be opened.
+    #[error(
+        "IPC (--ipc-root {root}): {source} (another haptics on this root? --no-ipc runs without)"
+    )]
+    Ipc {
+        /// The root asked for.
+        root: String,
+        /// What iceoryx2 said.
+        source: haptics_ipc::IpcError,
+    },
+    /// A serial port that cannot be opened.
+    #[error("--device {0}")]
+    Open(#[from] board::serial::OpenError),
+    /// The virtual board could not be built.
+    #[error("virtual board: {0}")]
+    VirtualBoard(String),
+    /// The Ctrl-C handler could not be installed.
+    #[error("cannot install the Ctrl-C handler: {0}")]
+    Signal(#[from] ctrlc::Error),
+    /// stdout is gone, or the summary could not be written.
+    #[error("cannot write the output: {0}")]
+    Output(#[from] std::io::Error),
+    /// The summary could not be serialised.
+    #[error("the summary: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+impl HapticsError {
+    /// What the error means for the exit status ([`ExitKind`]).
+    #[must_use]
+    pub fn kind(&self) -> ExitKind {
+        use ExitKind::{Runtime, SafetyStop, Usage};
+        match self {
+            Self::Usage(_) => Usage,
+            Self::Omni(OmniError::Lost(..) | OmniError::Fault(..)) => SafetyStop,
+            Self::MagPen(e) => match e {
+                HostError::Fault(..) | HostError::Lost(..) => SafetyStop,
+                HostError::Session(StageSessionError::Fault(_)) => SafetyStop,
+                _ => Runtime,
+            },
+            Self::Calibrate(e) => match e {
+                CalibrateError::Options(_) => Usage,
+                CalibrateError::Lost(_) => SafetyStop,
+                CalibrateError::Board(
+                    OmniSessionError::Fault { .. }
+                    | OmniSessionError::Silent { .. }
+                    | OmniSessionError::Link(LinkError::Lost { .. }),
+                ) => SafetyStop,
+                _ => Runtime,
+            },
+            Self::Serve(ServeError::Options(_)) => Usage,
+            Self::Echo(EchoError::UnknownTopic(_) | EchoError::BadArgument(_)) => Usage,
+            // The map needs a flag the device cannot stand in for (`--x-range`, `--area`).
+            Self::Digitizer(DigitizerError::Map(..)) => Usage,
+            _ => Runtime,
+        }
+    }
+
+    /// The exit code: [`ExitKind::code`] of [`HapticsError::kind`].
+    #[must_use]
+    pub fn exit_code(&self) -> u8 {
+        self.kind().code()
+    }
+}
