@@ -179,3 +179,26 @@ impl HapticsError {
         self.kind().code()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_error_has_its_exit_code() {
+        let silent = OmniSessionError::Silent {
+            link: "sim".into(),
+            silent_ms: 250,
+        };
+        let lost = HapticsError::from(OmniError::Lost(silent, Box::default()));
+        assert_eq!(lost.exit_code(), 3);
+        assert!(lost.to_string().contains("went away"), "{lost}");
+        let gone = HostError::Lost("gone".into(), Box::default());
+        assert_eq!(HapticsError::from(gone).exit_code(), 3);
+        assert_eq!(HapticsError::Usage("--duration -1".into()).exit_code(), 2);
+        let open = board::serial::OpenError::NotATty {
+            path: "/dev/null".into(),
+        };
+        assert_eq!(HapticsError::from(open).exit_code(), 1);
+    }
+}

@@ -1,7 +1,7 @@
 //! `haptics calibrate` against virtual Omnis: on a board built unlike its design (coil
 //! calibration, sensor offsets and tool moment off by a few %), the calibrated model comes out
 //! close to the board's truth and tracks better than the design; the coils end off; the
-//! command line writes a file omni-track reads and refuses bad flags with exit status 2.
+//! command line writes a file omni-track reads and refuses bad flags (exit status 2) and unusable files (1).
 //!
 //! The library tests run the board as fast as it computes ([`SteppedLink::fast`]); the command-line
 //! run without `--fast` runs it in real time.
@@ -399,7 +399,7 @@ fn the_command_line_calibrates_the_virtual_omni_in_real_time_and_writes_the_devi
 }
 
 #[test]
-fn bad_flags_exit_2_with_a_message() {
+fn bad_flags_exit_2_and_bad_files_1_with_a_message() {
     let dir = scratch("bad");
     let out = dir.join("out.json");
     let out = out.to_str().unwrap();
@@ -437,7 +437,14 @@ fn bad_flags_exit_2_with_a_message() {
     for (args, says) in cases {
         let run = haptics(&args);
         let stderr = String::from_utf8_lossy(&run.stderr);
-        assert_eq!(run.status.code(), Some(2), "{args:?}: {stderr}");
+        // A file or port that cannot be used is a runtime failure (1); a bad flag value, a
+        // usage error (2).
+        let code = if says.starts_with("--out") || says == "--start" || says == "/dev/ttyNOPE" {
+            1
+        } else {
+            2
+        };
+        assert_eq!(run.status.code(), Some(code), "{args:?}: {stderr}");
         assert!(stderr.contains(says), "{args:?}: {stderr}");
     }
     // A failed run leaves no half-made file behind.
@@ -494,7 +501,7 @@ fn a_serial_board_is_asked_for_and_a_closed_stdin_ends_the_run() {
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&run.stderr);
-    assert_eq!(run.status.code(), Some(2), "{stderr}");
+    assert_eq!(run.status.code(), Some(1), "{stderr}");
     assert!(
         stderr.contains("remove the tool") && stderr.contains("press Enter"),
         "{stderr}"
@@ -553,7 +560,7 @@ fn enter_on_stdin_runs_the_step_over_a_serial_port() {
     drop(stdin);
     let status = child.wait().unwrap();
     let text = seen.join("\n");
-    assert_eq!(status.code(), Some(2), "{text}");
+    assert_eq!(status.code(), Some(1), "{text}");
     let at = |needle: &str| {
         seen.iter()
             .position(|l| l.contains(needle))

@@ -76,8 +76,57 @@ fn refuses_what_it_cannot_do_with_a_reason() {
     ];
     for (args, expected) in cases {
         let out = haptics().args(args).output().unwrap();
-        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        // A bad flag value is a usage error (2); a file or device that is not there or not
+        // what it should be, a runtime failure (1).
+        let code = if matches!(expected, "not an event device" | "cannot read") {
+            1
+        } else {
+            2
+        };
+        assert_eq!(out.status.code(), Some(code), "{args:?}");
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(expected), "{args:?}: {err}");
+    }
+}
+
+/// The exit codes, one case per class (a board that vanishes mid-run gives 3: `serial.rs`,
+/// `haptics_omni_ends_in_the_safe_state_when_the_board_vanishes` and its MagPen twin).
+#[test]
+fn each_class_of_error_gives_its_exit_code() {
+    let cases: [(&[&str], i32, &str); 5] = [
+        // clap's own usage errors.
+        (&["omni", "--bogus"], 2, "--bogus"),
+        (&["omni", "--replay-pace", "slow"], 2, "slow"),
+        // A flag value rejected after parsing.
+        (&["omni", "--duration=-1", "--no-ipc"], 2, "--duration -1"),
+        // A device that is not a serial port: a runtime failure.
+        (
+            &["omni", "--device", "/dev/null", "--no-ipc"],
+            1,
+            "not a serial port",
+        ),
+        (
+            &["omni", "--calibration", "/no/such/DEVICE.json", "--no-ipc"],
+            1,
+            "--calibration /no/such/DEVICE.json",
+        ),
+    ];
+    for (args, code, says) in cases {
+        let out = haptics().args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(code), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn ipc_bench_prints_help_on_stdout_and_exits_2_on_bad_flags() {
+    let bench = || Command::new(env!("CARGO_BIN_EXE_ipc-bench"));
+    let out = bench().arg("--help").output().unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("--rate"));
+    for args in [&["--bogus"][..], &["--rate", "0"], &["--source"]] {
+        let out = bench().args(args).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
     }
 }

@@ -391,7 +391,7 @@ fn the_cli_prints_the_samples_of_a_file_as_json_lines() {
 }
 
 #[test]
-fn the_cli_exits_2_with_a_reason() {
+fn the_cli_exits_1_or_2_with_a_reason() {
     let cases: [(&[&str], &str); 4] = [
         (
             &["digitizer", "--device", "/dev/input/event99"],
@@ -409,7 +409,14 @@ fn the_cli_exits_2_with_a_reason() {
     ];
     for (args, expected) in cases {
         let out = haptics().args(args).output().unwrap();
-        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        // A bad flag is a usage error (2); a device that is not there or not an event device,
+        // a runtime failure (1).
+        let code = if matches!(expected, "no such device" | "not an event device") {
+            1
+        } else {
+            2
+        };
+        assert_eq!(out.status.code(), Some(code), "{args:?}");
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(expected), "{args:?}: {err}");
     }
@@ -421,6 +428,7 @@ fn the_cli_exits_2_with_a_reason() {
         .arg(&path)
         .output()
         .unwrap();
+    // The map needs a flag the file cannot stand in for: a usage error.
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--x-range"));
     std::fs::remove_file(&path).unwrap();

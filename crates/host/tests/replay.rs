@@ -168,7 +168,8 @@ fn bad_recordings_are_refused_with_a_reason() {
             ])
             .output()
             .unwrap();
-        assert_eq!(out.status.code(), Some(2));
+        // A recording that is not there or not readable: a runtime failure.
+        assert_eq!(out.status.code(), Some(1));
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(expect), "{err}");
     }
@@ -255,7 +256,7 @@ fn a_damaged_recording_replays_up_to_the_damage_and_says_so() {
         *b ^= 0x5a;
     }
     let (code, _, err) = replay("damaged-start.mcap", damaged);
-    assert_eq!(code, Some(2), "{err}");
+    assert_eq!(code, Some(1), "{err}");
     assert!(
         err.contains("no /omni/frame message before the file's first damaged record"),
         "{err}"

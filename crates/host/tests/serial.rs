@@ -150,7 +150,7 @@ fn devices_says_when_a_port_does_not_exist() {
         .args(["devices", "/dev/nonexistent"])
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("/dev/nonexistent: no such port") && err.contains("haptics devices"),
@@ -171,7 +171,7 @@ fn a_port_in_use_is_busy_for_the_next_program() {
         .args(["devices", "--timeout", "2", &board.path])
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("is busy: another program (maybe another `haptics`) has it open")
@@ -198,7 +198,7 @@ fn a_board_of_another_protocol_major_is_refused_naming_both_versions() {
         .args(["devices", "--timeout", "5", &board.path])
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("the board speaks protocol 2.1, this host speaks 1.0")
@@ -442,7 +442,7 @@ fn haptics_omni_ends_in_the_safe_state_when_the_board_vanishes() {
     let board = Board::start(&["--vanish-after", "1.5"]);
     let started = Instant::now();
     let (s, code, err) = omni_on(&board.path, &["--duration", "10"]);
-    assert_eq!(code, Some(2), "{err}");
+    assert_eq!(code, Some(3), "{err}");
     assert!(err.contains("went away"), "{err}");
     assert!(started.elapsed() < Duration::from_secs(5));
     assert!(s["frames"].as_u64().unwrap() > 300, "{s}");
@@ -570,7 +570,7 @@ fn haptics_magpen_ends_in_the_safe_state_when_the_board_vanishes() {
     );
     let started = Instant::now();
     let (s, code, err) = magpen_on(&board.path, tablet.to_str().unwrap(), &["--duration", "20"]);
-    assert_eq!(code, Some(2), "{err}");
+    assert_eq!(code, Some(3), "{err}");
     assert!(err.contains("went away"), "{err}");
     assert!(
         started.elapsed() < Duration::from_secs(8),
@@ -600,7 +600,7 @@ fn haptics_magpen_refuses_an_omni_and_a_missing_tablet() {
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("Omni") && err.contains("MagPen"), "{err}");
     // No such tablet: named, with where to look.
     let out = haptics()
@@ -615,7 +615,7 @@ fn haptics_magpen_refuses_an_omni_and_a_missing_tablet() {
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(
         err.contains("event-none") && err.contains("haptics digitizer"),
         "{err}"

@@ -19,6 +19,10 @@
 //! ```sh
 //! cargo run --release -p host --bin ipc-bench -- --seconds 10 --mode all
 //! ```
+//!
+//! Exit status (as for every binary of the workspace): 0 success, 1 runtime failure (the bus,
+//! the receiver), 2 usage error (clap's own, or a flag value rejected after parsing).
+#![warn(clippy::too_many_lines)]
 
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Command, ExitCode, Stdio};
@@ -57,7 +61,7 @@ struct Args {
     /// Seconds to publish for (per mode).
     #[arg(long, default_value_t = 10.0)]
     seconds: f64,
-    /// Publish rate (Hz).
+    /// Publish rate (Hz), at most 100000.
     #[arg(long, default_value_t = 1000.0)]
     rate: f64,
     /// Receiver mode: busy | sleep | event | all (one run each).
@@ -185,7 +189,7 @@ fn pose_for(i: u64) -> OmniPoseSample {
 }
 
 fn source(args: &Args) -> Result<serde_json::Value, String> {
-    let root = args.root.clone().ok_or("--source needs --root")?;
+    let root = args.root.clone().unwrap_or_default();
     let bus = Bus::new(&root).map_err(|e| e.to_string())?;
     let mut publisher = bus
         .publisher::<OmniPoseSample>()
@@ -329,18 +333,27 @@ fn run_mode(args: &Args, mode: Mode, root: &str) -> Result<serde_json::Value, St
     }))
 }
 
+/// Exit status of a runtime failure.
+const FAILED: u8 = 1;
+/// Exit status of a usage error (clap's own is 2 too).
+const USAGE: u8 = 2;
+
 fn main() -> ExitCode {
     let args = Args::parse();
     if !(args.seconds > 0.0 && args.rate > 0.0 && args.rate <= 100_000.0) {
         eprintln!("ipc-bench: --seconds must be > 0 and --rate in (0, 100000]");
-        return ExitCode::from(2);
+        return ExitCode::from(USAGE);
+    }
+    if args.source && args.root.is_none() {
+        eprintln!("ipc-bench: --source needs --root");
+        return ExitCode::from(USAGE);
     }
     if args.receiver {
         return match receive(&args) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("ipc-bench receiver: {e}");
-                ExitCode::from(2)
+                ExitCode::from(FAILED)
             }
         };
     }
@@ -352,7 +365,7 @@ fn main() -> ExitCode {
             }
             Err(e) => {
                 eprintln!("ipc-bench --source: {e}");
-                ExitCode::from(2)
+                ExitCode::from(FAILED)
             }
         };
     }
@@ -373,7 +386,7 @@ fn main() -> ExitCode {
             Ok(v) => println!("{v}"),
             Err(e) => {
                 eprintln!("ipc-bench {}: {e}", mode.name());
-                return ExitCode::from(2);
+                return ExitCode::from(FAILED);
             }
         }
     }
