@@ -155,7 +155,7 @@ fn tracks_the_virtual_tool_while_rendering_the_force_map() {
     assert!(
         outcomes
             .iter()
-            .any(|o| o.currents.iter().any(|c| c.abs() > 0.5)),
+            .any(|o| o.step.currents.iter().any(|c| c.abs() > 0.5)),
         "no current was ever commanded"
     );
     for c in &probe.commands {
@@ -196,20 +196,25 @@ fn untrusted_intents_are_capped_and_non_finite_ones_dropped() {
         assert!(!outcomes.is_empty());
         for o in &outcomes {
             assert!(
-                o.force_requested.norm() <= 0.5 + 1e-9,
+                o.step.force_requested.norm() <= 0.5 + 1e-9,
                 "{}",
-                o.force_requested
+                o.step.force_requested
             );
-            assert!(o.currents.iter().all(|c| c.is_finite() && c.abs() <= 10.0));
+            assert!(
+                o.step
+                    .currents
+                    .iter()
+                    .all(|c| c.is_finite() && c.abs() <= 10.0)
+            );
             if !expect_force {
-                assert_eq!(o.currents, [0.0; 3]);
+                assert_eq!(o.step.currents, [0.0; 3]);
             }
         }
         if expect_force {
             assert!(
                 outcomes
                     .iter()
-                    .any(|o| (o.force_requested.norm() - 0.5).abs() < 1e-9)
+                    .any(|o| (o.step.force_requested.norm() - 0.5).abs() < 1e-9)
             );
         }
     }

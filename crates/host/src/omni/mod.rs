@@ -246,34 +246,15 @@ impl OmniStats {
 pub struct FrameOutcome {
     /// The frame as received.
     pub frame: OmniFrame,
-    /// Readings (T, sensor frames).
-    pub field: [Vector3<f64>; protocol::MAGNETOMETER_COUNT],
     /// Wall time the frame arrived (ns since the loop started).
     pub received_ns: u64,
-    /// Tracker output.
-    pub status: TrackStatus,
-    /// Tracked position and axis (m, unit), `None` when lost.
-    pub pose: Option<(Vector3<f64>, Vector3<f64>)>,
-    /// Filtered velocity (m/s).
-    pub velocity: Vector3<f64>,
-    /// Solver iterations and χ²/dof.
-    pub iterations: usize,
-    /// Consistency of the fit.
-    pub chi2_dof: f64,
-    /// Whether this frame was answered with a command (only the newest of a batch of frames
-    /// that arrived together is; the others carry the previous command).
-    pub answered: bool,
-    /// Force the application asked for (N, after the cap).
-    pub force_requested: Vector3<f64>,
-    /// Force the command produces by the model (N).
-    pub force_commanded: Vector3<f64>,
-    /// Coil currents commanded (A).
-    pub currents: [f64; 3],
-    /// What became of the requested force ([`ForceOutcome::Zero`] when unanswered).
-    pub force_status: ForceOutcome,
-    /// Command sequence number.
+    /// The pipeline's step: readings, tracking, forces, the currents in force. Only the newest
+    /// of a batch of frames that arrived together is answered with a command
+    /// ([`omni_control::StepOutcome::answered`]); the others carry the previous command.
+    pub step: omni_control::StepOutcome,
+    /// Sequence number of the command in force.
     pub command_seq: u32,
-    /// Frame bytes in → command out (ns).
+    /// Frame bytes in → command out (ns); 0 when unanswered.
     pub latency_ns: u64,
 }
 
@@ -512,18 +493,8 @@ impl<'o> Driver<'o> {
             self.stats.last_position = step.pose.map(|p| p.0);
             let mut outcome = FrameOutcome {
                 frame: *frame,
-                field: step.field,
                 received_ns,
-                status: step.status,
-                pose: step.pose,
-                velocity: step.velocity,
-                iterations: step.iterations,
-                chi2_dof: step.chi2_dof,
-                answered: false,
-                force_requested: Vector3::zeros(),
-                force_commanded: Vector3::zeros(),
-                currents: step.currents,
-                force_status: ForceOutcome::Zero,
+                step,
                 command_seq: self.command_seq,
                 latency_ns: 0,
             };
@@ -580,10 +551,6 @@ impl<'o> Driver<'o> {
             self.stats.deadline_misses += 1;
         }
         self.stats.coil_temperature_c = self.pipeline.coil_temperatures();
-        outcome.answered = true;
-        outcome.force_requested = step.force_requested;
-        outcome.force_commanded = step.force_commanded;
-        outcome.force_status = step.force;
         outcome.command_seq = self.command_seq;
         outcome.latency_ns = u64::try_from(latency.as_nanos()).unwrap_or(u64::MAX);
         Ok(())

@@ -51,29 +51,29 @@ impl Sink for Publish<'_> {
         let mut pose = OmniPoseSample::ZERO;
         pose.t_ns = now;
         pose.latency_ns = now.saturating_sub(received);
-        pose.chi2_per_dof = o.chi2_dof;
-        if let Some((p, u)) = o.pose {
+        pose.chi2_per_dof = o.step.chi2_dof;
+        if let Some((p, u)) = o.step.pose {
             pose.position = [p.x, p.y, p.z];
             pose.axis = [u.x, u.y, u.z];
         }
-        pose.velocity = [o.velocity.x, o.velocity.y, o.velocity.z];
+        pose.velocity = [o.step.velocity.x, o.step.velocity.y, o.step.velocity.z];
         pose.frame_seq = o.frame.seq;
-        pose.iterations = u32::try_from(o.iterations).unwrap_or(u32::MAX);
-        pose.state = o.status.code();
+        pose.iterations = u32::try_from(o.step.iterations).unwrap_or(u32::MAX);
+        pose.state = o.step.status.code();
         let topics = self.topics;
         let mut t = topics.borrow_mut();
         let r = t.publish_frame(&frame);
         let r2 = t.publish_pose(&pose);
-        let r3 = o.answered.then(|| {
+        let r3 = o.step.answered.then(|| {
             let v3 = |v: Vector3<f64>| [v.x, v.y, v.z];
             let mut c = OmniCommandSample::ZERO;
             c.t_ns = now;
             c.latency_ns = o.latency_ns;
-            c.force_requested = v3(o.force_requested);
-            c.force_commanded = v3(o.force_commanded);
-            c.currents = o.currents;
+            c.force_requested = v3(o.step.force_requested);
+            c.force_commanded = v3(o.step.force_commanded);
+            c.currents = o.step.currents;
             c.frame_seq = o.frame.seq;
-            c.status = o.force_status.code();
+            c.status = o.step.force.code();
             t.publish_command(&c)
         });
         drop(t);

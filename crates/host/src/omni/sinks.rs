@@ -59,11 +59,12 @@ impl Sink for PoseLog {
             return;
         };
         let (p, u) = o
+            .step
             .pose
             .unwrap_or((Vector3::repeat(f64::NAN), Vector3::repeat(f64::NAN)));
-        let f = o.force_commanded;
-        let i = o.currents;
-        let latency = if o.answered {
+        let f = o.step.force_commanded;
+        let i = o.step.currents;
+        let latency = if o.step.answered {
             format!("{:.1}", o.latency_ns as f64 * 1e-3)
         } else {
             String::new()
@@ -73,7 +74,7 @@ impl Sink for PoseLog {
             "{},{},{},{:.7},{:.7},{:.7},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{}",
             o.frame.seq,
             o.frame.timestamp_us,
-            o.status.name(),
+            o.step.status.name(),
             p.x,
             p.y,
             p.z,
@@ -216,14 +217,14 @@ impl Sink for OmniRecorder {
                 "field_counts": f.field_counts,
                 "range_gauss": f.range.full_scale_gauss(),
                 // 1 nT steps (the LIS3MDL's count is 58 nT at ±16 G).
-                "field_ut": o.field.iter().map(|b| dp3(&(b * 1e6), 3)).collect::<Vec<_>>(),
+                "field_ut": o.step.field.iter().map(|b| dp3(&(b * 1e6), 3)).collect::<Vec<_>>(),
                 "overflow": f.overflow.0,
                 "stale": f.stale,
                 "coil_current_a": f.coils.map(|c| c.current),
                 "coil_voltage_v": f.coils.map(|c| c.voltage),
             }),
         )];
-        if let Some((p, u)) = o.pose {
+        if let Some((p, u)) = o.step.pose {
             messages.push((
                 1,
                 pose_in_frame(
@@ -236,24 +237,25 @@ impl Sink for OmniRecorder {
         }
         // 0.1 µm, 1e-6 of the unit axis, 1 µm/s.
         let (p, u) = o
+            .step
             .pose
             .map_or((None, None), |(p, u)| (Some(dp3(&p, 7)), Some(dp3(&u, 6))));
-        let v = o.velocity;
+        let v = o.step.velocity;
         messages.push((
             2,
             json!({
                 "timestamp": stamp(ns),
                 "frame_seq": f.seq,
-                "status": o.status.name(),
+                "status": o.step.status.name(),
                 "position_m": p,
                 "axis": u,
                 "velocity_m_s": dp3(&v, 6),
-                "iterations": o.iterations,
-                "chi2_dof": dp(o.chi2_dof, 4),
+                "iterations": o.step.iterations,
+                "chi2_dof": dp(o.step.chi2_dof, 4),
             }),
         ));
-        let (fr, fc) = (o.force_requested, o.force_commanded);
-        if o.answered {
+        let (fr, fc) = (o.step.force_requested, o.step.force_commanded);
+        if o.step.answered {
             messages.push((
                 3,
                 json!({
@@ -263,8 +265,8 @@ impl Sink for OmniRecorder {
                     // 0.1 µN, 10 µA, 0.1 µs.
                     "force_requested_n": dp3(&fr, 7),
                     "force_commanded_n": dp3(&fc, 7),
-                    "currents_a": o.currents.map(|i| dp(i, 5)),
-                    "force_law": o.force_status.name(),
+                    "currents_a": o.step.currents.map(|i| dp(i, 5)),
+                    "force_law": o.step.force.name(),
                     "latency_us": dp(o.latency_ns as f64 * 1e-3, 1),
                 }),
             ));
