@@ -71,6 +71,22 @@ pub enum StageConfigError {
     Limits(InvalidLimits),
 }
 
+impl core::fmt::Display for StageConfigError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::Invalid(name) => write!(
+                f,
+                "`{name}` must be finite and positive (an intensity within [0, 1])"
+            ),
+            Self::Limits(_) => {
+                f.write_str("the speed and acceleration limits give no usable motion profile")
+            }
+        }
+    }
+}
+
+impl core::error::Error for StageConfigError {}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Phase {
     /// Waiting for the host to start homing (positions relative to power-up).

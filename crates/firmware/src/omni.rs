@@ -41,6 +41,17 @@ pub enum ConfigError {
     Limit(&'static str),
 }
 
+impl core::fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::Coil(e) => write!(f, "coil parameters: {e}"),
+            Self::Limit(name) => write!(f, "`{name}` must be a positive finite number"),
+        }
+    }
+}
+
+impl core::error::Error for ConfigError {}
+
 /// Settings of the current loop.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct OmniLoopConfig {

@@ -896,7 +896,7 @@ pub fn run_cli(args: &CalibrateArgs, stop: &AtomicBool) -> Result<serde_json::Va
     let mut out = OutFile::check(&args.out)?;
     let mut say = |line: &str| eprintln!("{line}");
     let result = if args.device == "sim" {
-        let board = omni::virtual_omni(args.seed).map_err(HapticsError::VirtualBoard)?;
+        let board = omni::virtual_omni(args.seed).map_err(HapticsError::VirtualOmni)?;
         if args.fast {
             calibrate(
                 &mut SteppedLink::fast(board),

@@ -128,9 +128,12 @@ pub enum HapticsError {
     /// A serial port that cannot be opened.
     #[error("--device {0}")]
     Open(#[from] board::serial::OpenError),
-    /// The virtual board could not be built.
-    #[error("virtual board: {0}")]
-    VirtualBoard(String),
+    /// The virtual Omni could not be built.
+    #[error("virtual Omni: {0}")]
+    VirtualOmni(#[from] firmware::omni::ConfigError),
+    /// The virtual MagPen could not be built.
+    #[error("virtual MagPen: {0}")]
+    VirtualMagPen(#[from] firmware::magpen::StageConfigError),
     /// The Ctrl-C handler could not be installed.
     #[error("cannot install the Ctrl-C handler: {0}")]
     Signal(#[from] ctrlc::Error),

@@ -148,7 +148,7 @@ fn replay_magpen(args: &ReplayArgs, pen: Vec<(u64, [f64; 2])>, stop: &AtomicBool
     };
     let board = match magpen_lab::eval::virtual_board() {
         Ok(b) => StageSession::new(SimLink::new(b)),
-        Err(e) => return Outcome::failed(HapticsError::VirtualBoard(format!("MagPen: {e:?}"))),
+        Err(e) => return Outcome::failed(HapticsError::VirtualMagPen(e)),
     };
     let mut recorded = RecordedPen::new(pen);
     let mut status = |line: &str| eprintln!("{line}");

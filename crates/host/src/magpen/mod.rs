@@ -78,7 +78,7 @@ pub enum HostError {
     /// The controller could not be built.
     Controller(mpcc::solver::SolveError),
     /// The virtual MagPen could not be built.
-    VirtualBoard(String),
+    VirtualBoard(firmware::magpen::StageConfigError),
     /// The simulated user could not be built.
     Hand(sim::pen::HandError),
     /// The reference leaves the stage travel.
@@ -269,8 +269,7 @@ pub fn run_sim(
     stop: &AtomicBool,
     status: &mut dyn FnMut(&str),
 ) -> Result<LoopStats, HostError> {
-    let device = magpen_lab::eval::virtual_board()
-        .map_err(|e| HostError::VirtualBoard(format!("stage configuration refused: {e:?}")))?;
+    let device = magpen_lab::eval::virtual_board().map_err(HostError::VirtualBoard)?;
     let mut user = pens::SimulatedUser::new(options.user, options.seed);
     run(
         StageSession::new(SimLink::new(device)),

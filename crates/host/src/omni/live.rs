@@ -278,7 +278,7 @@ where
     let options = &live.options;
     match &live.board {
         Board::Sim { seed } => {
-            let board = virtual_omni(*seed).map_err(HapticsError::VirtualBoard)?;
+            let board = virtual_omni(*seed).map_err(HapticsError::VirtualOmni)?;
             let mut link = SimLink::new(board);
             let mut hooks = Hooks {
                 truth: Some(Box::new(|l: &mut SimLink<sim::VirtualOmni>| {

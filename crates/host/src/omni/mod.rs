@@ -75,7 +75,7 @@ pub enum OmniError {
     Connect(OmniSessionError),
     /// The tracker's device model is unusable.
     #[error("device model: {0}")]
-    Model(String),
+    Model(omni_track::TrackError),
     /// The control pipeline refused its settings or the device model.
     #[error("{0}")]
     Control(omni_control::ControlError),
@@ -277,10 +277,10 @@ pub fn user_hand(seed: u64) -> OmniHand {
 
 /// The virtual Omni-v2 that `--device sim` drives: the firmware on the simulated parts, with
 /// the simulated user's hand holding the tool.
-pub fn virtual_omni(seed: u64) -> Result<VirtualOmni, String> {
+pub fn virtual_omni(seed: u64) -> Result<VirtualOmni, firmware::omni::ConfigError> {
     let mut config = OmniSimConfig::omni_v2();
     config.seed = seed;
-    let mut board = VirtualOmni::new(config).map_err(|e| format!("virtual Omni: {e:?}"))?;
+    let mut board = VirtualOmni::new(config)?;
     board.attach_hand(user_hand(seed));
     Ok(board)
 }
@@ -289,7 +289,7 @@ pub fn virtual_omni(seed: u64) -> Result<VirtualOmni, String> {
 /// the core's dipole (`G_i = ∂B/∂m(s_i) · C`), the background field, the tool's moment. For
 /// the virtual board this is its exact calibration; for a real Omni-v2 (`OmniSimConfig::
 /// omni_v2()`) it is the design, to be replaced by `haptics calibrate`'s file.
-pub fn device_model(config: &OmniSimConfig) -> Result<Device<f64>, String> {
+pub fn device_model(config: &OmniSimConfig) -> Result<Device<f64>, omni_track::TrackError> {
     let sensors: Vec<Sensor<f64>> = config
         .sensors
         .iter()
@@ -301,9 +301,9 @@ pub fn device_model(config: &OmniSimConfig) -> Result<Device<f64>, String> {
             s
         })
         .collect();
-    let mut device = Device::new(&sensors, config.tool_moment).map_err(|e| format!("{e:?}"))?;
+    let mut device = Device::new(&sensors, config.tool_moment)?;
     device.core_polarizability = config.core_polarizability;
-    device.validate().map_err(|e| format!("{e:?}"))?;
+    device.validate()?;
     Ok(device)
 }
 

@@ -143,7 +143,7 @@ impl ServedMagPen {
         tablet: Option<&Path>,
     ) -> Result<Self, ServeError> {
         let board = magpen_lab::eval::virtual_board()
-            .map_err(|e| ServeError::Board(format!("stage configuration: {e:?}")))?;
+            .map_err(|e| ServeError::Board(format!("stage configuration: {e}")))?;
         let tablet = tablet.map(TabletFifo::create).transpose()?;
         Ok(Self {
             board,

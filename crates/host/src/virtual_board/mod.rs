@@ -277,7 +277,8 @@ pub fn run_cli(
                     "{flag} is for the MagPen (`haptics virtual-board magpen`)"
                 )));
             }
-            let board = crate::omni::virtual_omni(args.seed).map_err(ServeError::Board)?;
+            let board = crate::omni::virtual_omni(args.seed)
+                .map_err(|e| ServeError::Board(format!("virtual Omni: {e}")))?;
             serve(board, args, stop, ready)
         }
         BoardKind::MagPen => {
