@@ -1,0 +1,54 @@
+//! What every binary of the workspace does the same way with its command line, written once:
+//!
+//! - [`files`]: output files that never destroy inputs. A run declares its inputs and outputs
+//!   in a [`files::FilePlan`] and checks it before it opens anything (an output that is the
+//!   same file as an input, or that exists without `--force`, is refused); each output is then
+//!   written to `NAME.partial` beside it and renamed into place when the run ends
+//!   ([`files::OutputFile`]), so a run cut off leaves the previous file intact and its own
+//!   partial file readable. Inputs that must be read whole are read with a size limit, and only
+//!   from regular files ([`files::read_input`]).
+//! - [`seconds`]: every duration flag in `[0, 30 days]`, parsed by one clap value parser.
+//! - [`excerpt`]: error messages quote at most a short excerpt of the offending input.
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+pub mod files;
+pub mod seconds;
+
+use std::borrow::Cow;
+
+/// How many characters of an offending input an error message quotes at most.
+pub const EXCERPT_CHARS: usize = 40;
+
+/// `text` as an error message quotes it: whole if it is at most [`EXCERPT_CHARS`] characters,
+/// else its start, an ellipsis and its length, so that a 50 MB malformed number is not echoed
+/// in full.
+///
+/// ```
+/// assert_eq!(cli_support::excerpt("1.5x"), "1.5x");
+/// let long = "9".repeat(1000);
+/// assert_eq!(cli_support::excerpt(&long), format!("{}… (1000 bytes)", "9".repeat(40)));
+/// ```
+#[must_use]
+pub fn excerpt(text: &str) -> Cow<'_, str> {
+    match text.char_indices().nth(EXCERPT_CHARS) {
+        None => Cow::Borrowed(text),
+        Some((end, _)) => Cow::Owned(format!("{}… ({} bytes)", &text[..end], text.len())),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_excerpt_cuts_on_a_character_boundary() {
+        let text = "µ".repeat(100);
+        let cut = excerpt(&text);
+        assert!(cut.starts_with(&"µ".repeat(EXCERPT_CHARS)));
+        assert!(cut.ends_with("… (200 bytes)"));
+        assert_eq!(
+            excerpt(&"µ".repeat(EXCERPT_CHARS)),
+            "µ".repeat(EXCERPT_CHARS)
+        );
+    }
+}
