@@ -9,7 +9,10 @@
 //!   from regular files ([`files::read_input`]).
 //! - [`seconds`]: every duration flag in `[0, 30 days]`, parsed by one clap value parser.
 //! - [`excerpt`]: error messages quote at most a short excerpt of the offending input.
-#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+)]
 
 pub mod files;
 pub mod seconds;
