@@ -45,6 +45,20 @@ def person_config(config: dict[str, Any] | None = None) -> dict[str, Any]:
 LOG_VERSION = 1
 
 
+#: Characters of a client's value an error message quotes at most (:func:`excerpt`).
+EXCERPT_CHARS = 40
+
+
+def excerpt(value: Any, limit: int = EXCERPT_CHARS) -> str:
+    """``repr(value)`` cut to ``limit`` characters (and "…"): what an error message quotes
+    of a client's input, which may be as long as the body."""
+    try:
+        text = repr(value)
+    except ValueError:  # an int beyond sys.get_int_max_str_digits()
+        text = f"<an integer of {value.bit_length()} bits>"
+    return text if len(text) <= limit else text[:limit] + "…"
+
+
 class RequestError(Exception):
     """A client error: becomes an HTTP status with a JSON ``{"error": message}`` body."""
 
@@ -282,12 +296,13 @@ class Session:
         n_slots = int(self.env.n_slots)
         if not 0 <= slot < n_slots:
             raise RequestError(
-                f"slot {slot} is out of range; the UI has {n_slots} slots"
+                f"slot {excerpt(slot)} is out of range; the UI has {n_slots} slots"
             )
         clicks = int(self.env.info()["n_actions"])
         if step is not None and (isinstance(step, bool) or step != clicks):
             raise RequestError(
-                f"stale click: the page showed step {step}, the episode is at step {clicks}",
+                f"stale click: the page showed step {excerpt(step)}, "
+                f"the episode is at step {clicks}",
                 409,
             )
         slots = list(self.env.slot_elements())
@@ -474,15 +489,18 @@ class SessionStore:
             iface = self.interfaces[interface]
         else:
             raise RequestError(
-                f"unknown interface {interface!r}; this server has {list(self.interfaces)}"
+                f"unknown interface {excerpt(interface)}; "
+                f"this server has {list(self.interfaces)}"
             )
         if task is None:
             task = current.task if current else iface.tasks[0]
         if not isinstance(task, str) or task not in TASKS:
-            raise RequestError(f"unknown task {task!r}; expected one of {list(TASKS)}")
+            raise RequestError(
+                f"unknown task {excerpt(task)}; expected one of {list(TASKS)}"
+            )
         if task not in iface.tasks:
             raise RequestError(
-                f"the interface {iface.name!r} cannot drive the task {task!r}"
+                f"the interface {iface.name!r} cannot drive the task {excerpt(task)}"
             )
         return task, iface
 
@@ -513,7 +531,7 @@ class SessionStore:
         with self._lock:
             s = self._sessions.get(sid)
             if s is None:
-                raise RequestError(f"unknown session {sid[:40]!r}")
+                raise RequestError(f"unknown session {excerpt(sid)}")
             self._sessions.move_to_end(sid)
             s.last_seen = time.monotonic()
         return s
