@@ -1,13 +1,17 @@
-"""`marlui serve` (marlui.web): the JSON API played over HTTP, bad input, the interaction log,
-the CLI entry, and an end-to-end session in headless Chromium driven by Playwright.
+"""`marlui serve` (marlui.web): the JSON API played over HTTP, bad input, hostile requests
+(deep nesting, garbage, huge bodies, wrong Content-Type, foreign Host or Origin), the
+interaction log, the CLI entry, and an end-to-end session in headless Chromium driven by
+Playwright.
 
 The browser test skips when /usr/bin/chromium (or Playwright) is missing, except in CI
 (``CI=true``), where it fails: ``scripts/setup-browser`` installs Chromium."""
 
 from __future__ import annotations
 
+import http.client
 import json
 import os
+import socket
 import subprocess
 import sys
 import threading
@@ -23,7 +27,8 @@ import numpy as np
 import pytest
 from marlui import _native
 from marlui.web import make_server, trained_interface
-from marlui.web.server import MarluiServer
+from marlui.web import server as web_server
+from marlui.web.server import MAX_BODY, MAX_DEPTH, MAX_ERROR_CHARS, MarluiServer
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = [
@@ -40,7 +45,11 @@ CHROMIUM_ARGS = [
 
 # --- helpers ---------------------------------------------------------------------------------
 def request(
-    server: MarluiServer, path: str, body: Any = None, raw: bytes | None = None
+    server: MarluiServer,
+    path: str,
+    body: Any = None,
+    raw: bytes | None = None,
+    headers: dict[str, str] | None = None,
 ) -> tuple[int, Any]:
     data = (
         raw
@@ -50,6 +59,8 @@ def request(
     req = urllib.request.Request(server.url.rstrip("/") + path, data=data)
     if data is not None:
         req.add_header("Content-Type", "application/json")
+    for name, value in (headers or {}).items():
+        req.add_header(name, value)
     try:
         with urllib.request.urlopen(req, timeout=10) as r:
             status, payload = r.status, r.read()
@@ -61,10 +72,53 @@ def request(
     return status, payload.decode()
 
 
-def ok(server: MarluiServer, path: str, body: Any = None) -> dict[str, Any]:
-    status, obj = request(server, path, body)
+def ok(
+    server: MarluiServer,
+    path: str,
+    body: Any = None,
+    headers: dict[str, str] | None = None,
+) -> dict[str, Any]:
+    status, obj = request(server, path, body, headers=headers)
     assert status == 200, obj
     return obj
+
+
+def raw_post(
+    server: MarluiServer,
+    headers: list[str],
+    body: bytes = b"",
+    path: str = "/api/session",
+    end_body: bool = False,
+) -> tuple[int, Any]:
+    """A POST sent exactly as given (``headers`` are "Name: value" lines, none added) on a
+    fresh connection; ``end_body`` closes the sending side after ``body``."""
+    host, port = server.server_address[:2]
+    head = f"POST {path} HTTP/1.1\r\n" + "".join(h + "\r\n" for h in headers) + "\r\n"
+    with socket.create_connection((host, port), timeout=10) as sock:
+        sock.sendall(head.encode("latin-1") + body)
+        if end_body:
+            sock.shutdown(socket.SHUT_WR)
+        resp = http.client.HTTPResponse(sock)
+        resp.begin()
+        payload = resp.read()
+    assert resp.getheader("Content-Type") == "application/json"
+    return resp.status, json.loads(payload)
+
+
+def local_headers(server: MarluiServer, body: bytes) -> list[str]:
+    """What a well-behaved client sends with ``body``."""
+    return [
+        f"Host: 127.0.0.1:{server.server_address[1]}",
+        "Content-Type: application/json",
+        f"Content-Length: {len(body)}",
+    ]
+
+
+def assert_short_error(obj: Any, *needles: str) -> None:
+    """A JSON error that says ``needles``, without a traceback or a long quote."""
+    message = obj["error"]
+    assert all(n in message for n in needles), message
+    assert "Traceback" not in message and len(message) <= MAX_ERROR_CHARS, message
 
 
 def read_log(path: Path) -> list[dict[str, Any]]:
@@ -263,7 +317,7 @@ def test_random_interface_plays(tmp_path: Path) -> None:
         ("/api/session", None, b"{not json", 400, "bad JSON"),
         ("/api/session", None, b"\xff\xfe", 400, "bad JSON"),
         ("/api/session", None, b"[1, 2]", 400, "JSON object"),
-        ("/api/session", None, b" " * (65 * 1024), 400, "at most"),
+        ("/api/session", None, b" " * (65 * 1024), 413, "at most"),
         ("/api/session", None, b"", 400, "bad JSON"),
         ("/api/session", {"task": "number_entry"}, None, 400, "unknown task"),
         ("/api/session", {"task": 3}, None, 400, "unknown task"),
@@ -294,6 +348,315 @@ def test_bad_requests(
     assert "Traceback" not in obj["error"]
     # the server is still up
     assert ok(server, "/api/config")["tasks"]
+
+
+# --- hostile requests -----------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "raw",
+    [
+        b"[" * 60_000,
+        b'{"a":' * 12_000,
+        b'{"task": ' + b"[" * 30_000 + b"]" * 30_000 + b"}",
+        b'{"a": ' * 8_000 + b"1" + b"}" * 8_000,
+        b"[" * (MAX_DEPTH + 1) + b"]" * (MAX_DEPTH + 1),
+    ],
+    ids=["arrays", "objects", "in-a-value", "objects-closed", "one-too-deep"],
+)
+def test_deep_nesting_is_400(server: MarluiServer, raw: bytes) -> None:
+    if (
+        len(raw) > 1000
+    ):  # what the check is for: the parser itself would recurse too deep
+        with pytest.raises(RecursionError):
+            json.loads(raw)
+    got, obj = request(server, "/api/session", raw=raw)
+    assert got == 400
+    assert_short_error(obj, "bad JSON", "nested")
+    assert ok(server, "/api/config")["tasks"]
+
+
+def test_nesting_up_to_the_limit_is_parsed(server: MarluiServer) -> None:
+    task = "[" * (MAX_DEPTH - 1) + "]" * (MAX_DEPTH - 1)
+    # brackets inside strings do not count
+    raw = ('{"task": ' + task + ', "x": "' + "[" * 1000 + '"}').encode()
+    got, obj = request(server, "/api/session", raw=raw)
+    assert got == 400
+    assert_short_error(obj, "unknown task")
+
+
+@pytest.mark.parametrize(
+    ("raw", "message"),
+    [
+        (bytes(range(256)) * 16, "not UTF-8"),
+        (b"\x00" * 100, "bad JSON"),
+        (b'{"task": "\xc3"}', "not UTF-8"),
+        (b"\xef\xbb\xbf{}", "bad JSON"),
+        (b'{"task": "' + b"x" * 50_000, "bad JSON"),
+        (b'{"task": ' + b"x" * 50_000 + b"}", "bad JSON"),
+        (b'{"slot": 1' + b"0" * 5000 + b"}", "bad JSON"),
+        (b'{"task": "\\ud800"}', "unknown task"),
+        (b'{"task": "' + b"y" * 50_000 + b'"}', "unknown task"),
+        (b'{"interface": [' + b"1, " * 10_000 + b"1]}", "unknown interface"),
+        (b"NaN", "not a number"),
+        (b'"a string"', "not a string"),
+        (b"null", "not null"),
+        (b"true", "not a boolean"),
+    ],
+)
+def test_garbage_is_400(server: MarluiServer, raw: bytes, message: str) -> None:
+    got, obj = request(server, "/api/session", raw=raw)
+    assert got == 400
+    assert_short_error(obj, message)
+    # the answer quotes at most a short excerpt of the body
+    for run in (b"x" * 81, b"y" * 81, b"1, " * 27):
+        assert run.decode() not in obj["error"]
+    assert ok(server, "/api/config")["tasks"]
+
+
+def test_long_values_are_not_echoed(server: MarluiServer) -> None:
+    state = ok(server, "/api/session", {"task": "character_creation"})
+    for body in (
+        {"session": state["session"], "slot": 10**4000},
+        {"session": state["session"], "slot": 0, "step": list(range(10_000))},
+        {"session": "z" * 60_000, "slot": 0},
+    ):
+        got, obj = request(server, "/api/click", body)
+        assert got in (400, 409)
+        assert_short_error(obj)
+        assert len(obj["error"]) < 160
+    assert ok(server, f"/api/state?session={state['session']}")["clicks"] == 0
+
+
+@pytest.mark.parametrize("length", [MAX_BODY + 1, 10**9, 10**40])
+def test_huge_body_is_413_unread(server: MarluiServer, length: int) -> None:
+    """The answer comes at once, from the headers alone: the body is not waited for (the
+    client would time out first) nor read."""
+    headers = local_headers(server, b"")[:2] + [f"Content-Length: {length}"]
+    got, obj = raw_post(server, headers)
+    assert got == 413
+    assert_short_error(obj, f"at most {MAX_BODY} bytes")
+
+
+def test_huge_body_with_expect_100_is_refused_before_it_is_sent(
+    server: MarluiServer,
+) -> None:
+    host, port = server.server_address[:2]
+    head = (
+        "POST /api/session HTTP/1.1\r\n"
+        f"Host: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
+        f"Content-Length: {10**9}\r\nExpect: 100-continue\r\n\r\n"
+    )
+    with socket.create_connection((host, port), timeout=10) as sock:
+        sock.sendall(head.encode())
+        answer = sock.makefile("rb").read()  # the server closes the connection
+    assert answer.startswith(b"HTTP/1.1 413 ") and b"100 Continue" not in answer
+    # a body the server takes is asked for with 100 Continue and then read
+    body = b'{"task": "photo_menu"}'
+    headers = local_headers(server, body) + ["Expect: 100-continue"]
+    got, obj = raw_post(server, headers, body)
+    assert got == 200 and obj["task"] == "photo_menu"
+
+
+@pytest.mark.parametrize(
+    ("length_headers", "message"),
+    [
+        ([], "Content-Length missing"),
+        (["Content-Length: abc"], "bad Content-Length"),
+        (["Content-Length: -1"], "bad Content-Length"),
+        (["Content-Length: +2"], "bad Content-Length"),
+        (["Content-Length: 1_0"], "bad Content-Length"),
+        (["Content-Length: \u00b2".encode().decode("latin-1")], "bad Content-Length"),
+        (["Content-Length: 2", "Content-Length: 2"], "bad Content-Length"),
+        (["Content-Length: 2", "Transfer-Encoding: chunked"], "Transfer-Encoding"),
+        (["Transfer-Encoding: chunked"], "Transfer-Encoding"),
+    ],
+)
+def test_missing_or_bad_content_length_is_400(
+    server: MarluiServer, length_headers: list[str], message: str
+) -> None:
+    headers = local_headers(server, b"")[:2] + length_headers
+    got, obj = raw_post(server, headers, b"{}", end_body=True)
+    assert got == 400
+    assert_short_error(obj, message)
+
+
+def test_short_or_stalled_body(
+    server: MarluiServer, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    headers = local_headers(server, b"")[:2] + ["Content-Length: 100"]
+    got, obj = raw_post(server, headers, b'{"task":', end_body=True)
+    assert got == 400
+    assert_short_error(obj, "ended after 8 of 100 bytes")
+    monkeypatch.setattr(web_server.Handler, "timeout", 0.5)
+    got, obj = raw_post(server, headers, b'{"task":')
+    assert got == 408
+    assert_short_error(obj, "did not arrive")
+    assert ok(server, "/api/config")["tasks"]
+
+
+@pytest.mark.parametrize(
+    "ctype",
+    [
+        "text/plain",
+        "text/plain; charset=utf-8",
+        "application/x-www-form-urlencoded",
+        "multipart/form-data; boundary=x",
+        "application/jsonp",
+        "application/json; charset=latin-1",
+        "",
+    ],
+)
+def test_wrong_content_type_is_415(server: MarluiServer, ctype: str) -> None:
+    got, obj = request(
+        server, "/api/session", {"task": "photo_menu"}, headers={"Content-Type": ctype}
+    )
+    assert got == 415
+    assert_short_error(obj, "UTF-8" if "latin" in ctype else "application/json")
+
+
+def test_missing_content_type_is_415(server: MarluiServer) -> None:
+    body = b"{}"
+    headers = [h for h in local_headers(server, body) if "Content-Type" not in h]
+    got, obj = raw_post(server, headers, body)
+    assert got == 415
+    assert_short_error(obj, "Content-Type: application/json")
+    got, obj = raw_post(server, headers + ["Content-Type: application/json"] * 2, body)
+    assert got == 415
+
+
+@pytest.mark.parametrize(
+    "ctype",
+    [
+        "application/json; charset=utf-8",
+        'Application/JSON;Charset="UTF-8"',
+        "application/json ; boundary=ignored",
+    ],
+)
+def test_json_content_type_with_parameters_is_taken(
+    server: MarluiServer, ctype: str
+) -> None:
+    state = ok(server, "/api/session", {}, headers={"Content-Type": ctype})
+    assert state["clicks"] == 0
+
+
+def foreign_hosts(port: int) -> list[str]:
+    return [
+        "evil.example",
+        f"evil.example:{port}",
+        f"127.0.0.1.evil.example:{port}",
+        f"localhost.evil.example:{port}",
+        f"user@localhost:{port}",
+        f"localhost:{port}:1",
+        "localhost:http",
+        "192.168.1.20",
+        "",
+    ]
+
+
+def test_foreign_host_is_403(server: MarluiServer) -> None:
+    """DNS rebinding: a page of evil.example whose name now resolves to 127.0.0.1 posts to
+    the server with Host: evil.example."""
+    port = server.server_address[1]
+    for host in foreign_hosts(port):
+        got, obj = request(server, "/api/session", {}, headers={"Host": host})
+        assert got == 403, host
+        assert_short_error(obj, "Host")
+        # GET stays as it was
+        assert request(server, "/api/config", headers={"Host": host})[0] == 200
+    body = b"{}"
+    no_host = [h for h in local_headers(server, body) if not h.startswith("Host")]
+    got, obj = raw_post(server, no_host, body)
+    assert got == 403
+    assert_short_error(obj, "exactly one Host")
+    got, obj = raw_post(
+        server, no_host + ["Host: localhost", "Host: evil.example"], body
+    )
+    assert got == 403
+
+
+def test_local_hosts_are_taken(tmp_path: Path) -> None:
+    srv = make_server(
+        interface="static",
+        port=0,
+        log=tmp_path / "h.jsonl",
+        seed=1,
+        allowed_hosts=["Study-PC", "[fe80::1]"],
+    )
+    srv.start_thread()
+    port = srv.server_address[1]
+    try:
+        for host in (
+            f"127.0.0.1:{port}",
+            "127.0.0.1",
+            f"localhost:{port}",
+            "LocalHost",
+            f"[::1]:{port}",
+            "[::1]",
+            "study-pc:8000",  # any port: behind a proxy or an ssh tunnel
+            "[fe80::1]",
+        ):
+            state = ok(srv, "/api/session", {}, headers={"Host": host})
+            assert state["clicks"] == 0, host
+        assert request(srv, "/api/session", {}, headers={"Host": "fe80::1"})[0] == 403
+    finally:
+        srv.stop()
+
+
+def test_foreign_origin_is_403(server: MarluiServer, tmp_path: Path) -> None:
+    """A cross-site post (a form or fetch from another site, or another local port) cannot
+    put clicks into the log."""
+    state = ok(server, "/api/session", {"task": "character_creation"})
+    port = server.server_address[1]
+    click = {"session": state["session"], "slot": pick_slot(state)}
+    for name, value in [
+        ("Origin", "http://evil.example"),
+        ("Origin", f"http://evil.example:{port}"),
+        ("Origin", "null"),
+        ("Origin", "http://localhost:1"),
+        ("Origin", f"http://localhost:{port}"),  # the page was opened at 127.0.0.1
+        ("Origin", f"http://127.0.0.1:{port}.evil.example"),
+        ("Origin", f"ftp://127.0.0.1:{port}"),
+        ("Origin", "http://[::1"),
+        ("Origin", "x" * 10_000),
+        ("Referer", "http://evil.example/study.html"),
+        ("Referer", f"http://user@127.0.0.1:{port}/"),
+    ]:
+        got, obj = request(server, "/api/click", click, headers={name: value})
+        assert got == 403, (name, value)
+        assert_short_error(obj, "cross-origin", name)
+    assert ok(server, f"/api/state?session={state['session']}")["clicks"] == 0
+    assert not (tmp_path / "log.jsonl").exists() or not [
+        r for r in read_log(tmp_path / "log.jsonl") if r["type"] == "click"
+    ]
+
+
+def test_the_page_s_own_requests_are_taken(
+    server: MarluiServer, tmp_path: Path
+) -> None:
+    """What the browser sends for the page's fetch(): Origin and Referer of the page."""
+    origin = server.url.rstrip("/")
+    headers = {
+        "Origin": origin,
+        "Referer": server.url + "?task=character_creation",
+        "Content-Type": "application/json; charset=utf-8",
+    }
+    state = ok(server, "/api/session", {"task": "character_creation"}, headers)
+    state = ok(
+        server,
+        "/api/click",
+        {"session": state["session"], "slot": pick_slot(state), "step": 0},
+        headers,
+    )
+    assert state["clicks"] == 1
+    # the same origin by name, and https behind a TLS proxy
+    port = server.server_address[1]
+    for host, origin in [
+        (f"localhost:{port}", f"http://localhost:{port}"),
+        ("localhost", "https://localhost"),
+        ("localhost:443", "https://localhost"),
+    ]:
+        ok(server, "/api/session", {}, {"Host": host, "Origin": origin})
+    clicks = [r for r in read_log(tmp_path / "log.jsonl") if r["type"] == "click"]
+    assert len(clicks) == 1
 
 
 @pytest.mark.parametrize(

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 from marlui.web.server import MarluiServer
@@ -64,6 +65,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--host", default="127.0.0.1", help="address to bind (default %(default)s)"
     )
     parser.add_argument(
+        "--allow-host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="a host name (or address) the page may be opened at besides localhost and "
+        "the --host address, e.g. the machine's name for a study over the LAN; POSTs "
+        "with another Host header are refused (repeatable)",
+    )
+    parser.add_argument(
         "--port",
         type=int,
         default=8000,
@@ -95,9 +105,11 @@ def make_server(
     seed: int | None = None,
     offer_static: bool = True,
     verbose: bool = False,
+    allowed_hosts: Sequence[str] = (),
 ) -> MarluiServer:
     """A server (not yet serving): the interface is ``interface`` (a reference policy) or
-    else the trained agent of ``run_dir``, or the static interface without either."""
+    else the trained agent of ``run_dir``, or the static interface without either.
+    ``allowed_hosts``: host names a POST's ``Host`` may have besides the local ones."""
     if interface is not None:
         main_iface = reference_interface(interface)
     elif run_dir is not None:
@@ -114,7 +126,9 @@ def make_server(
             else Path("interactions.jsonl")
         )
     store = SessionStore(interfaces, InteractionLog(log), seed=seed)
-    return MarluiServer((host, port), store, verbose=verbose)
+    return MarluiServer(
+        (host, port), store, verbose=verbose, allowed_hosts=allowed_hosts
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -132,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             offer_static=not args.no_static,
             verbose=args.verbose,
+            allowed_hosts=args.allow_host,
         )
     except (OSError, ValueError, ImportError) as e:
         print(f"marlui serve: {e}", file=sys.stderr)

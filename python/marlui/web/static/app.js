@@ -15,9 +15,10 @@ const TASK_NAMES = { character_creation: "Character creation", photo_menu: "Phot
 
 async function api(method, path, body) {
   const opts = { method, headers: {} };
-  if (body !== undefined) {
+  // the server takes a POST only as JSON (Content-Type: application/json) from this origin
+  if (method !== "GET") {
     opts.headers["Content-Type"] = "application/json";
-    opts.body = JSON.stringify(body);
+    opts.body = JSON.stringify(body === undefined ? {} : body);
   }
   const r = await fetch(path, opts);
   let data = null;
