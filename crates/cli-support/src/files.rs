@@ -21,7 +21,7 @@
 
 use std::ffi::OsString;
 use std::fs::{self, File, OpenOptions};
-use std::io::{self, Read, Write};
+use std::io::{self, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 /// The flag every binary uses to replace existing outputs.
@@ -577,6 +577,13 @@ impl OutputFile {
         if let Some(partial) = self.partial.take() {
             let _ = fs::remove_file(partial);
         }
+    }
+}
+
+/// Seeking is the file's (writers such as MCAP's go back to patch their header).
+impl Seek for OutputFile {
+    fn seek(&mut self, pos: SeekFrom) -> io::Result<u64> {
+        self.file.seek(pos)
     }
 }
 

@@ -9,6 +9,8 @@
 //!   from regular files ([`files::read_input`]).
 //! - [`seconds`]: every duration flag in `[0, 30 days]`, parsed by one clap value parser.
 //! - [`excerpt`]: error messages quote at most a short excerpt of the offending input.
+//! - `testing` (feature `testing`, for tests): the same-file property run against a binary's
+//!   every input and output flag.
 #![cfg_attr(
     not(test),
     deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
@@ -16,6 +18,9 @@
 
 pub mod files;
 pub mod seconds;
+#[cfg(feature = "testing")]
+#[allow(clippy::panic)] // Test support: a failed check is a panic with the command line.
+pub mod testing;
 
 use std::borrow::Cow;
 

@@ -9,13 +9,16 @@
 //! use clap::Parser;
 //! #[derive(Parser)]
 //! struct Args {
-//!     #[arg(long, value_parser = cli_support::seconds::positive)]
+//!     #[arg(long, value_parser = cli_support::seconds::positive())]
 //!     duration: Option<f64>,
 //! }
 //! assert_eq!(Args::try_parse_from(["run", "--duration", "20"]).unwrap().duration, Some(20.0));
 //! let refused = Args::try_parse_from(["run", "--duration", "1e19"]).err().unwrap();
 //! assert_eq!(refused.exit_code(), 2);
 //! assert!(refused.to_string().contains("30 days"));
+//! let long = "9".repeat(100_000);
+//! let refused = Args::try_parse_from(["run", "--duration", &long]).err().unwrap();
+//! assert!(refused.to_string().len() < 300, "the value is quoted as an excerpt");
 //! ```
 
 use std::time::Duration;
@@ -33,7 +36,8 @@ fn number(text: &str) -> Result<f64, String> {
         .map_err(|_| format!("'{}' is not a number", crate::excerpt(text)))
 }
 
-fn in_range(value: f64, zero_allowed: bool) -> Result<f64, String> {
+fn in_range(text: &str, zero_allowed: bool) -> Result<f64, String> {
+    let value = number(text)?;
     let low_ok = if zero_allowed {
         value >= 0.0
     } else {
@@ -44,29 +48,84 @@ fn in_range(value: f64, zero_allowed: bool) -> Result<f64, String> {
     } else {
         let low = if zero_allowed { "[0" } else { "(0" };
         Err(format!(
-            "{value} s is out of range: a duration is in {low}, {MAX_SECONDS}] s (30 days)"
+            "{} s is out of range: a duration is in {low}, {MAX_SECONDS}] s (30 days)",
+            crate::excerpt(text.trim())
         ))
     }
 }
 
+/// What a [`Bounded`] parser accepts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Range {
+    NonNegativeSeconds,
+    PositiveSeconds,
+    RateHz,
+}
+
+/// A clap value parser for a bounded number: [`non_negative`], [`positive`] or [`rate_hz`].
+/// Its error names the flag and quotes the value as an [`excerpt`](crate::excerpt) (clap's
+/// own would quote it whole).
+#[derive(Clone, Copy, Debug)]
+pub struct Bounded(Range);
+
+impl Bounded {
+    /// The number `text` stands for, or why it is refused.
+    pub fn check(&self, text: &str) -> Result<f64, String> {
+        match self.0 {
+            Range::NonNegativeSeconds => in_range(text, true),
+            Range::PositiveSeconds => in_range(text, false),
+            Range::RateHz => rate(text),
+        }
+    }
+}
+
+impl clap::builder::TypedValueParser for Bounded {
+    type Value = f64;
+
+    fn parse_ref(
+        &self,
+        cmd: &clap::Command,
+        arg: Option<&clap::Arg>,
+        value: &std::ffi::OsStr,
+    ) -> Result<f64, clap::Error> {
+        let text = value.to_string_lossy();
+        self.check(&text).map_err(|why| {
+            let flag = arg.map_or_else(|| "a value".to_string(), ToString::to_string);
+            clap::Error::raw(
+                clap::error::ErrorKind::ValueValidation,
+                format!("invalid value for {flag}: {why}\n"),
+            )
+            .with_cmd(cmd)
+        })
+    }
+}
+
 /// A number of seconds in `[0, 30 days]` (clap value parser).
-pub fn non_negative(text: &str) -> Result<f64, String> {
-    in_range(number(text)?, true)
+#[must_use]
+pub const fn non_negative() -> Bounded {
+    Bounded(Range::NonNegativeSeconds)
 }
 
 /// A number of seconds in `(0, 30 days]` (clap value parser).
-pub fn positive(text: &str) -> Result<f64, String> {
-    in_range(number(text)?, false)
+#[must_use]
+pub const fn positive() -> Bounded {
+    Bounded(Range::PositiveSeconds)
 }
 
 /// A rate in `(0, MAX_RATE_HZ]` Hz (clap value parser).
-pub fn rate_hz(text: &str) -> Result<f64, String> {
+#[must_use]
+pub const fn rate_hz() -> Bounded {
+    Bounded(Range::RateHz)
+}
+
+fn rate(text: &str) -> Result<f64, String> {
     let value = number(text)?;
     if value.is_finite() && value > 0.0 && value <= MAX_RATE_HZ {
         Ok(value)
     } else {
         Err(format!(
-            "{value} Hz is out of range: a rate is in (0, {MAX_RATE_HZ}] Hz"
+            "{} Hz is out of range: a rate is in (0, {MAX_RATE_HZ}] Hz",
+            crate::excerpt(text.trim())
         ))
     }
 }
@@ -88,6 +147,18 @@ pub fn duration(seconds: f64) -> Duration {
 mod tests {
     use super::*;
 
+    fn positive(text: &str) -> Result<f64, String> {
+        super::positive().check(text)
+    }
+
+    fn non_negative(text: &str) -> Result<f64, String> {
+        super::non_negative().check(text)
+    }
+
+    fn rate_hz(text: &str) -> Result<f64, String> {
+        super::rate_hz().check(text)
+    }
+
     #[test]
     fn durations_are_bounded_to_thirty_days() {
         assert_eq!(positive("2.5"), Ok(2.5));
@@ -103,8 +174,15 @@ mod tests {
 
     #[test]
     fn a_long_bad_number_is_quoted_as_an_excerpt() {
-        let e = positive(&"1".repeat(100_000).replace('1', "x")).unwrap_err();
-        assert!(e.len() < 200, "{e}");
+        for text in ["x".repeat(100_000), format!("1{}", "0".repeat(400))] {
+            let e = positive(&text).unwrap_err();
+            assert!(e.len() < 200, "{e}");
+        }
+        assert!(
+            positive("1e300")
+                .unwrap_err()
+                .starts_with("1e300 s is out of range")
+        );
     }
 
     #[test]

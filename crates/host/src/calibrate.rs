@@ -797,15 +797,19 @@ pub struct CalibrateArgs {
     /// port (`/dev/ttyACM0`; you move the tool when asked).
     #[arg(long, default_value = "sim")]
     pub device: String,
-    /// Where to write the calibrated model (omni-track DEVICE.json).
+    /// Where to write the calibrated model (omni-track DEVICE.json; OUT.partial until the
+    /// calibration succeeds).
     #[arg(long)]
     pub out: PathBuf,
+    /// Replace an existing `--out` file.
+    #[arg(long)]
+    pub force: bool,
     /// The model to start from (DEVICE.json). Default: the Omni-v2 design.
     #[arg(long)]
     pub start: Option<PathBuf>,
     /// Board time averaged per measurement (the background, each coil current pattern, each
     /// placement), s.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, value_parser = cli_support::seconds::positive())]
     pub seconds_per_step: f64,
     /// The coil-map current per coil (A).
     #[arg(long, default_value_t = 2.0)]
@@ -825,46 +829,6 @@ pub struct CalibrateArgs {
     pub seed: u64,
 }
 
-/// The output file, checked before connecting: created if missing (and removed again if the
-/// calibration fails), so an unwritable path fails before the board is touched.
-struct OutFile {
-    path: PathBuf,
-    created: bool,
-    done: bool,
-}
-
-impl OutFile {
-    fn check(path: &std::path::Path) -> Result<Self, FileError> {
-        let existed = path.exists();
-        std::fs::OpenOptions::new()
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(path)
-            .map_err(|e| FileError::new("--out", path, format!("cannot write: {e}")))?;
-        Ok(Self {
-            path: path.to_path_buf(),
-            created: !existed,
-            done: false,
-        })
-    }
-
-    fn write(&mut self, text: &str) -> Result<(), FileError> {
-        std::fs::write(&self.path, text)
-            .map_err(|e| FileError::new("--out", &self.path, format!("cannot write: {e}")))?;
-        self.done = true;
-        Ok(())
-    }
-}
-
-impl Drop for OutFile {
-    fn drop(&mut self) {
-        if self.created && !self.done {
-            let _ = std::fs::remove_file(&self.path);
-        }
-    }
-}
-
 /// Runs `haptics calibrate`; the summary (JSON, for stdout) or what went wrong. Residual lines,
 /// prompts and progress bars go to stderr.
 pub fn run_cli(args: &CalibrateArgs, stop: &AtomicBool) -> Result<serde_json::Value, HapticsError> {
@@ -882,10 +846,22 @@ pub fn run_cli(args: &CalibrateArgs, stop: &AtomicBool) -> Result<serde_json::Va
             args.device
         )));
     }
+    // Before anything is opened: no output may destroy an input or an existing file.
+    let mut files = cli_support::files::FilePlan::new(args.force);
+    if args.device != "sim" {
+        files.input("--device", std::path::Path::new(&args.device));
+    }
+    files
+        .input("--start", args.start.as_deref())
+        .output("--out", args.out.as_path())
+        .check()?;
     let start = match &args.start {
         Some(path) => {
-            let text =
-                std::fs::read_to_string(path).map_err(|e| FileError::new("--start", path, e))?;
+            let text = cli_support::files::read_input_to_string(
+                "--start",
+                path,
+                omni::live::MAX_CALIBRATION_BYTES,
+            )?;
             omni_track::io::parse_device(&text)
                 .map_err(|e| FileError::new("--start", path, e.to_string()))?
         }
@@ -893,7 +869,8 @@ pub fn run_cli(args: &CalibrateArgs, stop: &AtomicBool) -> Result<serde_json::Va
             omni::device_model(&sim::OmniSimConfig::omni_v2()).map_err(omni::OmniError::Model)?
         }
     };
-    let mut out = OutFile::check(&args.out)?;
+    // Created now (as OUT.partial), so an unwritable place fails before the board is touched.
+    let mut out = cli_support::files::OutputFile::create("--out", &args.out, args.force)?;
     let mut say = |line: &str| eprintln!("{line}");
     let result = if args.device == "sim" {
         let board = omni::virtual_omni(args.seed).map_err(HapticsError::VirtualOmni)?;
@@ -918,8 +895,17 @@ pub fn run_cli(args: &CalibrateArgs, stop: &AtomicBool) -> Result<serde_json::Va
         let mut link = SerialLink::open(&args.device)?;
         calibrate(&mut link, start, &options, Some(stop), &mut say)
     };
-    let calibration = result?;
-    out.write(&omni_track::io::device_to_json(&calibration.device))?;
+    let calibration = match result {
+        Ok(c) => c,
+        Err(e) => {
+            out.discard();
+            return Err(e.into());
+        }
+    };
+    let json = omni_track::io::device_to_json(&calibration.device);
+    std::io::Write::write_all(&mut out, json.as_bytes())
+        .map_err(|e| FileError::new("--out", &args.out, format!("cannot write: {e}")))?;
+    out.commit()?;
     eprintln!("wrote {}", args.out.display());
     Ok(serde_json::json!({
         "out": args.out.display().to_string(),

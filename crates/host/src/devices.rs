@@ -32,7 +32,7 @@ pub struct DevicesArgs {
     #[arg(long)]
     pub json: bool,
     /// How long each board has to answer the handshake (s).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = cli_support::seconds::positive())]
     pub timeout: f64,
 }
 

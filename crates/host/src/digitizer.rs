@@ -1066,8 +1066,9 @@ pub struct DigitizerArgs {
     /// Where the tablet lies on the stage.
     #[command(flatten)]
     pub map: MapArgs,
-    /// Stop after this many seconds (default: until Ctrl-C, or the end of a file).
-    #[arg(long)]
+    /// Stop after this many seconds, at most 30 days (default: until Ctrl-C, or the end of a
+    /// file).
+    #[arg(long, value_parser = cli_support::seconds::positive())]
     pub duration: Option<f64>,
     /// One JSON object per line instead of text.
     #[arg(long)]
@@ -1206,7 +1207,6 @@ pub fn run_cli(
 ) -> Result<Option<DigitizerSummary>, crate::error::HapticsError> {
     use crate::error::HapticsError;
     let werr = HapticsError::Output;
-    crate::flags::usage(crate::flags::positive_seconds("--duration", args.duration))?;
     let Some(device) = &args.device else {
         list_cli(Path::new("/dev/input"), args.json, out).map_err(werr)?;
         return Ok(None);
@@ -1216,7 +1216,9 @@ pub fn run_cli(
         describe_source(&pen, out).map_err(werr)?;
     }
     let start = Instant::now();
-    let deadline = args.duration.map(|d| start + Duration::from_secs_f64(d));
+    let deadline = args
+        .duration
+        .map(|d| start + cli_support::seconds::duration(d));
     let mut samples = Vec::new();
     let (mut count, mut touching) = (0u64, 0u64);
     let (mut first, mut last) = (None::<u64>, 0u64);

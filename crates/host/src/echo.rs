@@ -39,8 +39,8 @@ pub struct EchoArgs {
     /// The topic root.
     #[arg(long, default_value = DEFAULT_ROOT)]
     pub root: String,
-    /// Exit after this many seconds even if `--count` was not reached.
-    #[arg(long)]
+    /// Exit after this many seconds (at most 30 days) even if `--count` was not reached.
+    #[arg(long, value_parser = cli_support::seconds::positive())]
     pub timeout: Option<f64>,
 }
 
@@ -116,15 +116,7 @@ pub struct EchoSummary {
 pub fn run(args: &EchoArgs, stop: &AtomicBool) -> Result<EchoSummary, EchoError> {
     let (root, topic) = resolve_topic(&args.topic, &args.root)
         .ok_or_else(|| EchoError::UnknownTopic(args.topic.clone()))?;
-    let timeout = match args.timeout {
-        None => None,
-        Some(t) if t.is_finite() && t > 0.0 => Some(Duration::from_secs_f64(t)),
-        Some(t) => {
-            return Err(EchoError::BadArgument(format!(
-                "--timeout {t}: must be a positive number of seconds"
-            )));
-        }
-    };
+    let timeout = args.timeout.map(cli_support::seconds::duration);
     let bus = Bus::new(root)?;
     let ctx = Ctx {
         bus: &bus,

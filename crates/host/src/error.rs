@@ -83,6 +83,14 @@ pub enum HapticsError {
     /// An input or output file named by a flag.
     #[error(transparent)]
     File(#[from] FileError),
+    /// A file refused by the output rules (an output that is an input, an existing output
+    /// without `--force`, …: exit 2), or one that could not be read or created (exit 1).
+    #[error(transparent)]
+    Files(#[from] cli_support::files::FileError),
+    /// An output file could not be written to the end: the run was stopped (each entry names
+    /// the flag, the error and where the data so far is).
+    #[error("the run was stopped: {}", .0.join("; "))]
+    OutputFailed(Vec<String>),
     /// `haptics omni`.
     #[error(transparent)]
     Omni(#[from] OmniError),
@@ -152,8 +160,10 @@ impl HapticsError {
         use ExitKind::{Runtime, SafetyStop, Usage};
         match self {
             Self::Usage(_) => Usage,
+            Self::Files(e) if e.is_usage() => Usage,
             Self::Omni(OmniError::Lost(..) | OmniError::Fault(..)) => SafetyStop,
             Self::MagPen(e) => match e {
+                HostError::Record(crate::record::RecordError::File(e)) if e.is_usage() => Usage,
                 HostError::Fault(..) | HostError::Lost(..) => SafetyStop,
                 HostError::Session(StageSessionError::Fault(_)) => SafetyStop,
                 _ => Runtime,
@@ -169,6 +179,7 @@ impl HapticsError {
                 _ => Runtime,
             },
             Self::Serve(ServeError::Options(_)) => Usage,
+            Self::Serve(ServeError::Files(e)) if e.is_usage() => Usage,
             Self::Echo(EchoError::UnknownTopic(_) | EchoError::BadArgument(_)) => Usage,
             // The map needs a flag the device cannot stand in for (`--x-range`, `--area`).
             Self::Digitizer(DigitizerError::Map(..)) => Usage,

@@ -2,17 +2,6 @@
 
 use std::path::PathBuf;
 
-/// `Ok` unless `value` is given and is not a positive, finite number of seconds (the error
-/// names `flag`).
-pub fn positive_seconds(flag: &str, value: Option<f64>) -> Result<(), String> {
-    match value {
-        Some(v) if !(v.is_finite() && v > 0.0) => {
-            Err(format!("{flag} {v}: must be a positive number of seconds"))
-        }
-        _ => Ok(()),
-    }
-}
-
 /// The flags of a live loop (`haptics omni`, `haptics magpen`), flattened into each.
 #[derive(Debug, Clone, clap::Args)]
 pub struct RunArgs {
@@ -20,30 +9,23 @@ pub struct RunArgs {
     /// stroke takes the next).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Stop after this many seconds (default: run until Ctrl-C).
-    #[arg(long)]
+    /// Stop after this many seconds, at most 30 days (default: run until Ctrl-C).
+    #[arg(long, value_parser = cli_support::seconds::positive())]
     pub duration: Option<f64>,
     /// Seconds between status lines on stderr (0: none).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = cli_support::seconds::non_negative())]
     pub status_every: f64,
-    /// Record every stage to this MCAP file (opens in Foxglove).
+    /// Record every stage to this MCAP file (opens in Foxglove). Written to FILE.partial and
+    /// renamed at the end of the run.
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// Replace existing output files (without it, an existing output is refused; an output
+    /// that is also an input is refused in any case).
+    #[arg(long)]
+    pub force: bool,
 }
 
 impl RunArgs {
-    /// What is wrong with `--duration` or `--status-every`, if anything.
-    pub fn check(&self) -> Result<(), String> {
-        positive_seconds("--duration", self.duration)?;
-        if !(self.status_every.is_finite() && self.status_every >= 0.0) {
-            return Err(format!(
-                "--status-every {}: must be a number of seconds, 0 for none",
-                self.status_every
-            ));
-        }
-        Ok(())
-    }
-
     /// Seconds between status lines, `None` for none.
     #[must_use]
     pub fn status_interval(&self) -> Option<f64> {

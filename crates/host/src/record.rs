@@ -9,11 +9,11 @@
 //! the last closed chunk (read it with `IgnoreEndMagic`).
 
 use std::collections::BTreeMap;
-use std::fmt;
-use std::fs::File;
 use std::io::BufWriter;
+use std::path::Path;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
+use cli_support::files::OutputFile;
 use mcap::records::MessageHeader;
 use mcap::{Compression, WriteOptions, Writer};
 use nalgebra::Vector2;
@@ -29,40 +29,41 @@ const COMMAND_SCHEMA: &str = r#"{"title":"haptics.MagPenCommand","description":"
 const STATUS_SCHEMA: &str = r#"{"title":"haptics.LoopStatus","description":"Live-loop figures since the start","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"loop_rate_hz":{"type":"number"},"plan_rate_hz":{"type":"number"},"pen_rate_hz":{"type":"number"},"compute_ms_p99":{"type":"number"},"deadline_misses":{"type":"integer"},"solve_failures":{"type":"integer"},"strokes":{"type":"integer"}}}"#;
 
 /// Why recording failed.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum RecordError {
-    /// The file could not be created.
-    Io(std::io::Error),
-    /// The MCAP writer refused.
-    Mcap(mcap::McapError),
+    /// The file could not be created (refused by the output rules, or by the system).
+    #[error("{0}")]
+    File(#[from] cli_support::files::FileError),
+    /// The MCAP writer (or the disk under it) refused.
+    #[error("writing the recording: {}", mcap_reason(.0))]
+    Mcap(#[from] mcap::McapError),
+    /// The last bytes could not be written.
+    #[error("writing the recording: {0}")]
+    Io(#[from] std::io::Error),
 }
 
-impl fmt::Display for RecordError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Self::Io(e) => write!(f, "cannot create the recording: {e}"),
-            Self::Mcap(e) => write!(f, "MCAP: {e}"),
-        }
+/// What the system said, for an I/O error (mcap's own message names no cause).
+fn mcap_reason(e: &mcap::McapError) -> String {
+    match e {
+        mcap::McapError::Io(io) => io.to_string(),
+        e => e.to_string(),
     }
 }
 
-impl std::error::Error for RecordError {}
-
-impl From<mcap::McapError> for RecordError {
-    fn from(e: mcap::McapError) -> Self {
-        Self::Mcap(e)
-    }
-}
-
-/// An open recording.
+/// An open recording, written to `NAME.partial` until [`Recorder::finish`] renames it into
+/// place (`cli_support::files`): a run cut off leaves the previous recording intact.
 pub struct Recorder {
-    writer: Writer<BufWriter<File>>,
+    writer: Writer<BufWriter<OutputFile>>,
+    partial: Option<std::path::PathBuf>,
     schemas: BTreeMap<String, u16>,
     sequence: u32,
     epoch_ns: u64,
     start: Instant,
     last_flush: Instant,
-    /// Messages written.
+    /// Messages handed to the writer (some may still be in the open chunk).
+    written: u64,
+    /// Messages in closed chunks the file took: what a reader finds in it. The summary's
+    /// `recorded_messages`.
     pub messages: u64,
 }
 
@@ -99,9 +100,10 @@ fn pose(ns: u64, p: Vector2<f64>) -> serde_json::Value {
 pub const POSE_SCHEMA: (&str, &str) = ("foxglove.PoseInFrame", POSE_IN_FRAME_SCHEMA);
 
 impl Recorder {
-    /// Creates `path`, an empty recording (zstd chunks).
-    pub fn create(path: &std::path::Path) -> Result<Self, RecordError> {
-        let file = File::create(path).map_err(RecordError::Io)?;
+    /// Creates `path`, an empty recording (zstd chunks); `overwrite` is `--force`.
+    pub fn create(path: &Path, overwrite: bool) -> Result<Self, RecordError> {
+        let file = OutputFile::create("--record", path, overwrite)?;
+        let partial = file.partial().map(Path::to_path_buf);
         let writer = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .profile("")
@@ -113,11 +115,13 @@ impl Recorder {
         let now = Instant::now();
         Ok(Self {
             writer,
+            partial,
             schemas: BTreeMap::new(),
             sequence: 0,
             epoch_ns,
             start: now,
             last_flush: now,
+            written: 0,
             messages: 0,
         })
     }
@@ -164,18 +168,37 @@ impl Recorder {
             },
             &data,
         )?;
-        self.messages += 1;
+        self.written += 1;
         if self.last_flush.elapsed() >= FLUSH_EVERY {
             self.writer.flush()?;
+            self.messages = self.written;
             self.last_flush = Instant::now();
         }
         Ok(())
     }
 
-    /// Closes the file (summary and footer).
-    pub fn finish(mut self) -> Result<(), RecordError> {
+    /// Where the recording is until [`finish`](Self::finish) (the partial file).
+    pub fn partial(&self) -> Option<&Path> {
+        self.partial.as_deref()
+    }
+
+    /// Closes the file (summary and footer) and renames it into place; gives the messages in
+    /// it. On an error the partial file stays, readable up to its last closed chunk.
+    pub fn finish(mut self) -> Result<u64, RecordError> {
         self.writer.finish()?;
-        Ok(())
+        let out = self
+            .writer
+            .into_inner()
+            .into_inner()
+            .map_err(|e| e.into_error())?;
+        out.commit()?;
+        Ok(self.written)
+    }
+
+    /// Removes the partial file: the run failed before it started (no board).
+    pub fn discard(self) {
+        let (out, _) = self.writer.into_inner().into_parts();
+        out.discard();
     }
 }
 
@@ -197,9 +220,9 @@ pub struct MagPenRecorder {
 }
 
 impl MagPenRecorder {
-    /// Creates `path` with the MagPen channels.
-    pub fn create(path: &std::path::Path) -> Result<Self, RecordError> {
-        let mut file = Recorder::create(path)?;
+    /// Creates `path` with the MagPen channels; `overwrite` is `--force`.
+    pub fn create(path: &Path, overwrite: bool) -> Result<Self, RecordError> {
+        let mut file = Recorder::create(path, overwrite)?;
         let command = ("haptics.MagPenCommand", COMMAND_SCHEMA);
         let status = ("haptics.LoopStatus", STATUS_SCHEMA);
         let channels = Channels {
@@ -265,8 +288,18 @@ impl MagPenRecorder {
         self.file.write(self.channels.status, ns, &m)
     }
 
-    /// Closes the file.
-    pub fn finish(self) -> Result<(), RecordError> {
+    /// Closes the file and renames it into place; gives the messages in it.
+    pub fn finish(self) -> Result<u64, RecordError> {
         self.file.finish()
+    }
+
+    /// Where the recording is until [`finish`](Self::finish).
+    pub fn partial(&self) -> Option<&Path> {
+        self.file.partial()
+    }
+
+    /// Removes the partial file: the run failed before it started.
+    pub fn discard(self) {
+        self.file.discard();
     }
 }

@@ -40,8 +40,11 @@ pub struct ReplayArgs {
     /// Write one row per frame (re-tracked pose, force, currents) to this CSV file.
     #[arg(long)]
     pub poses: Option<PathBuf>,
+    /// Replace an existing `--poses` file.
+    #[arg(long)]
+    pub force: bool,
     /// Seconds between status lines on stderr (0: none).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = cli_support::seconds::non_negative())]
     pub status_every: f64,
     /// MagPen recordings: the guidance re-run on the recorded pen (mpcc | mpc | open-loop | pd |
     /// none).
@@ -57,12 +60,6 @@ pub struct ReplayArgs {
 
 impl ReplayArgs {
     fn status_every(&self) -> Result<Option<f64>, HapticsError> {
-        if !(self.status_every.is_finite() && self.status_every >= 0.0) {
-            return Err(HapticsError::Usage(format!(
-                "--status-every {}: must be a number of seconds, 0 for none",
-                self.status_every
-            )));
-        }
         Ok((self.status_every > 0.0).then_some(self.status_every))
     }
 
@@ -84,11 +81,13 @@ impl ReplayArgs {
             board: Board::Replay {
                 file: self.file.clone(),
                 pace: self.pace,
+                flag: "FILE",
             },
             calibration: None,
             poses: self.poses.clone(),
             record: None,
             ipc_root: Some(self.ipc_root.clone()),
+            force: self.force,
         })
     }
 
@@ -112,12 +111,22 @@ impl ReplayArgs {
             status_every: self.status_every()?,
             record: None,
             ipc_root: Some(self.ipc_root.clone()),
+            force: false,
         })
     }
 }
 
 /// Runs `haptics replay`.
 pub fn run_cli(args: &ReplayArgs, stop: &AtomicBool) -> Outcome {
+    // Before anything is read: no output may destroy an input or an existing file.
+    let checked = cli_support::files::FilePlan::new(args.force)
+        .input("FILE", args.file.as_path())
+        .input("--path", args.path.as_deref())
+        .output("--poses", args.poses.as_deref())
+        .check();
+    if let Err(e) = checked {
+        return Outcome::failed(e);
+    }
     // A MagPen recording has pen samples; an Omni one has none (and board frames instead).
     match read_magpen_pen(&args.file) {
         Ok(pen) => {

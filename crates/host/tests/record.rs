@@ -116,16 +116,22 @@ fn a_recording_cut_by_sigkill_is_readable_up_to_the_last_chunk() {
     // Homing and parking take about a second, then chunks close every 0.5 s: killed once the
     // closed chunks hold what is asserted below (not after a fixed sleep, which a loaded
     // machine may spend on homing alone).
+    // Until the run ends, the recording is FILE.partial.
+    let partial = cli_support::files::partial_path(&file);
     common::wait_until_recorded(
         &mut child,
-        &file,
+        &partial,
         "/magpen/pen",
         101,
         Duration::from_secs(60),
     );
     child.kill().unwrap(); // SIGKILL on Unix
     child.wait().unwrap();
-    let bytes = std::fs::read(&file).unwrap();
+    assert!(
+        !file.exists(),
+        "only a finished run renames its recording into place"
+    );
+    let bytes = std::fs::read(&partial).unwrap();
     // Not finished: the plain reader refuses it, the tolerant one reads what was closed.
     assert!(mcap::Summary::read(&bytes).map_or(true, |s| s.is_none()));
     let t = topics(
@@ -134,5 +140,5 @@ fn a_recording_cut_by_sigkill_is_readable_up_to_the_last_chunk() {
     );
     let pen = t.get("/magpen/pen").map_or(0, |(n, _)| *n);
     assert!(pen > 100, "pen messages recovered: {pen} ({t:?})");
-    std::fs::remove_file(&file).ok();
+    std::fs::remove_file(&partial).ok();
 }

@@ -34,7 +34,15 @@ fn interrupted(
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    common::wait_until_recorded(&mut child, &file, topic, at_least, Duration::from_secs(60));
+    // Written as FILE.partial until the run ends (then renamed).
+    let partial = cli_support::files::partial_path(&file);
+    common::wait_until_recorded(
+        &mut child,
+        &partial,
+        topic,
+        at_least,
+        Duration::from_secs(60),
+    );
     let sent = Command::new("kill")
         .args(["-s", signal, &child.id().to_string()])
         .status()
@@ -55,6 +63,10 @@ fn interrupted(
             String::from_utf8_lossy(&out.stderr)
         )
     });
+    assert!(
+        !partial.exists(),
+        "a run ended by a signal renames its recording into place"
+    );
     let bytes = std::fs::read(&file).unwrap();
     std::fs::remove_file(&file).ok();
     (out.status.code(), summary, bytes)

@@ -59,10 +59,10 @@ impl Mode {
 )]
 struct Args {
     /// Seconds to publish for (per mode).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = cli_support::seconds::positive())]
     seconds: f64,
     /// Publish rate (Hz), at most 100000.
-    #[arg(long, default_value_t = 1000.0)]
+    #[arg(long, default_value_t = 1000.0, value_parser = cli_support::seconds::rate_hz())]
     rate: f64,
     /// Receiver mode: busy | sleep | event | all (one run each).
     #[arg(long, value_enum, default_value_t = Mode::All)]

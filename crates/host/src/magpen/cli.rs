@@ -14,7 +14,7 @@ use super::pens::TabletPen;
 use super::{HostError, LoopStats, MagPenOptions, outcome, reference};
 use crate::digitizer::{EvdevPen, MapArgs};
 use crate::error::HapticsError;
-use crate::flags::{Outcome, usage};
+use crate::flags::Outcome;
 use board::StageSession;
 use board::serial::SerialLink;
 
@@ -61,7 +61,16 @@ pub struct MagPenArgs {
 impl MagPenArgs {
     /// The loop's options, or what is wrong with the flags.
     pub fn options(&self) -> Result<MagPenOptions, HapticsError> {
-        usage(self.run.check())?;
+        // Before anything is opened: no output may destroy an input or an existing file.
+        let mut files = cli_support::files::FilePlan::new(self.run.force);
+        if self.device != "sim" {
+            files.input("--device", std::path::Path::new(&self.device));
+        }
+        files
+            .input("--tablet", self.tablet.as_deref())
+            .input("--path", self.path.as_deref())
+            .output("--record", self.run.record.as_deref())
+            .check()?;
         if !(self.svg_scale.is_finite() && self.svg_scale > 0.0) {
             return Err(HapticsError::Usage(format!(
                 "--svg-scale {}: must be positive",
@@ -88,6 +97,7 @@ impl MagPenArgs {
             status_every: self.run.status_interval(),
             record: self.run.record.clone(),
             ipc_root: (!self.no_ipc).then(|| self.ipc_root.clone()),
+            force: self.run.force,
         })
     }
 }

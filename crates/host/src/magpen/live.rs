@@ -122,7 +122,7 @@ pub fn run<L: Link, P: PenSource<L>>(
         None => None,
     };
     let recorder = match &options.record {
-        Some(file) => Some(MagPenRecorder::create(file).map_err(HostError::Record)?),
+        Some(file) => Some(MagPenRecorder::create(file, options.force).map_err(HostError::Record)?),
         None => None,
     };
     let controller = options
@@ -131,11 +131,16 @@ pub fn run<L: Link, P: PenSource<L>>(
         .map_err(HostError::Controller)?;
     // Homing runs in real time too (a real board takes that long).
     let homing_period = Duration::from_secs_f64(cfg.dt);
-    link.connect(
+    if let Err(e) = link.connect(
         &mut |b: &mut L| b.wait_until(Instant::now() + homing_period),
         3_000,
-    )
-    .map_err(HostError::Session)?;
+    ) {
+        // No board: the run leaves no recording behind.
+        if let Some(r) = recorder {
+            r.discard();
+        }
+        return Err(HostError::Session(e));
+    }
     // Pen readings from before the board was ready are not part of any stroke.
     pen.poll(link.link_mut(), &mut Vec::new())?;
     let last_frame = (link.counters().frames, Instant::now());
@@ -208,6 +213,12 @@ impl<L: Link, P: PenSource<L>> Loop<'_, L, P> {
             .command(command.position, command.velocity, command.intensity)
             .map_err(|e| lost(e.to_string()))?;
         self.account(started, &command, planning);
+        // A recording that can no longer be written ends the run: a session whose data is
+        // lost is not worth going on with.
+        if self.options.record.is_some() && self.recorder.is_none() {
+            let why = self.stats.record_error.clone().unwrap_or_default();
+            return Err(HostError::RecordingFailed(why, Box::default()));
+        }
         let wall = self.wall0.elapsed().as_secs_f64();
         self.status_line(wall);
         let over = self.options.duration.is_some_and(|d| wall >= d);
@@ -564,16 +575,25 @@ impl<L: Link, P: PenSource<L>> Loop<'_, L, P> {
         }
         stats.wall_s = self.wall0.elapsed().as_secs_f64();
         stats.live_s = self.live.as_secs_f64();
+        let mut ended = ended;
         if let Some(r) = self.recorder.take() {
-            stats.recorded = r.messages();
-            if let Err(e) = r.finish() {
-                stats.record_error.get_or_insert(e.to_string());
+            let partial = r.partial().map(std::path::Path::to_path_buf);
+            match r.finish() {
+                Ok(n) => stats.recorded = n,
+                Err(e) => {
+                    let why = kept(&e, partial.as_deref());
+                    stats.record_error.get_or_insert(why.clone());
+                    ended.get_or_insert(HostError::RecordingFailed(why, Box::default()));
+                }
             }
         }
         let stats = std::mem::take(&mut self.stats);
         match ended {
             Some(HostError::Fault(why, _)) => Err(HostError::Fault(why, Box::new(stats))),
             Some(HostError::Lost(why, _)) => Err(HostError::Lost(why, Box::new(stats))),
+            Some(HostError::RecordingFailed(why, _)) => {
+                Err(HostError::RecordingFailed(why, Box::new(stats)))
+            }
             Some(e) => Err(e),
             None => Ok(stats),
         }
@@ -595,8 +615,17 @@ fn record(
     if let Some(r) = recorder.as_mut() {
         stats.recorded = r.messages();
         if let Err(e) = write(r) {
-            stats.record_error = Some(e.to_string());
+            stats.record_error = Some(kept(&e, r.partial()));
+            // Dropped unfinished: the partial file stays, readable to its last closed chunk.
             *recorder = None;
         }
+    }
+}
+
+/// A recording's error, and where its data so far is.
+fn kept(e: &RecordError, partial: Option<&std::path::Path>) -> String {
+    match partial {
+        Some(p) => format!("{e}; the recording so far is in {}", p.display()),
+        None => e.to_string(),
     }
 }

@@ -68,6 +68,8 @@ pub struct MagPenOptions {
     /// Publish every stage on the IPC topics under this root (and take references from
     /// `ROOT/magpen/reference`); `None`: no IPC.
     pub ipc_root: Option<String>,
+    /// `--force`: an existing recording may be replaced.
+    pub force: bool,
 }
 
 /// Why the loop could not run.
@@ -99,13 +101,16 @@ pub enum HostError {
     /// The board went away (or fell silent for [`BOARD_SILENT`]), or the digitizer did; the
     /// figures so far are attached.
     Lost(String, Box<LoopStats>),
+    /// The recording could not be written (a full disk): the run was stopped in the safe
+    /// state; the message says where the data so far is, the figures are attached.
+    RecordingFailed(String, Box<LoopStats>),
 }
 
 impl HostError {
     /// The figures of the run so far, when the loop had started.
     pub fn stats(&self) -> Option<&LoopStats> {
         match self {
-            Self::Fault(_, s) | Self::Lost(_, s) => Some(s),
+            Self::Fault(_, s) | Self::Lost(_, s) | Self::RecordingFailed(_, s) => Some(s),
             _ => None,
         }
     }
@@ -119,7 +124,11 @@ impl fmt::Display for HostError {
             Self::VirtualBoard(e) => write!(f, "virtual MagPen: {e}"),
             Self::Hand(e) => write!(f, "simulated user: {e}"),
             Self::OutsideTravel => f.write_str("the reference leaves the stage travel"),
+            Self::Record(RecordError::File(e)) => write!(f, "{e}"),
             Self::Record(e) => write!(f, "--record: {e}"),
+            Self::RecordingFailed(why, _) => {
+                write!(f, "--record: {why}; the run was stopped")
+            }
             Self::Ipc(e) => write!(
                 f,
                 "IPC: {e} (another haptics on this root? --no-ipc runs without)"

@@ -61,7 +61,7 @@ pub struct OmniArgs {
     pub replay_pace: Pace,
     /// Serial board: when it goes away, wait this many seconds for it to come back and go on
     /// (0: end the run, exit status 3).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = cli_support::seconds::non_negative())]
     pub reconnect: f64,
     /// Root of the IPC topics (`ROOT/omni/pose`, …).
     #[arg(long, default_value = haptics_ipc::DEFAULT_ROOT)]
@@ -107,6 +107,7 @@ impl OmniArgs {
             Board::Replay {
                 file: PathBuf::from(file),
                 pace: self.replay_pace,
+                flag: "--device",
             }
         } else {
             Board::Serial {
@@ -121,11 +122,11 @@ impl OmniArgs {
             poses: self.poses.clone(),
             record: self.run.record.clone(),
             ipc_root: (!self.no_ipc).then(|| self.ipc_root.clone()),
+            force: self.run.force,
         })
     }
 
     fn options(&self) -> Result<OmniOptions, String> {
-        self.run.check()?;
         if !(self.max_force.is_finite() && self.max_force >= 0.0) {
             return Err(format!("--max-force {}: must be ≥ 0 N", self.max_force));
         }

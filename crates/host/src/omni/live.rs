@@ -5,10 +5,11 @@
 use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use board::serial::SerialLink;
 use board::{Link, SimLink};
+use cli_support::files::FilePlan;
 use haptics_ipc::{Bus, OmniTopics};
 
 use super::publish::{Publish, current_intent};
@@ -18,6 +19,7 @@ use super::{
 };
 use crate::error::{FileError, HapticsError};
 use crate::flags::Outcome;
+use crate::record::RecordError;
 use crate::replay::{Pace, ReplayLink, read_omni_frames};
 
 /// `--max-force` by default (N).
@@ -79,6 +81,14 @@ impl AppSettings {
                     return Err(format!("{flag} {deg}: must be in (0, 180] degrees"));
                 }
             }
+            // The map's radial force fades out between the two angles: the other way round,
+            // it would render no force at all.
+            if self.theta1_deg >= self.theta2_deg {
+                return Err(format!(
+                    "--theta1 {} must be less than --theta2 {} (the force fades out between them)",
+                    self.theta1_deg, self.theta2_deg
+                ));
+            }
             maps.theta1 = self.theta1_deg.to_radians();
             maps.theta2 = self.theta2_deg.to_radians();
         }
@@ -110,6 +120,8 @@ pub enum Board {
         file: PathBuf,
         /// How fast it plays.
         pace: Pace,
+        /// How the command line named it (for messages).
+        flag: &'static str,
     },
     /// A serial port.
     Serial {
@@ -146,6 +158,25 @@ pub struct Live {
     pub record: Option<PathBuf>,
     /// The IPC root to publish on (and take intents from); `None`: no IPC.
     pub ipc_root: Option<String>,
+    /// `--force`: existing outputs may be replaced.
+    pub force: bool,
+}
+
+impl Live {
+    /// What the run reads and writes, for the output rules (`cli_support::files`).
+    #[must_use]
+    pub fn files(&self) -> FilePlan {
+        let mut plan = FilePlan::new(self.force);
+        match &self.board {
+            Board::Replay { file, flag, .. } => plan.input(flag, file.as_path()),
+            Board::Serial { path, .. } => plan.input("--device", Path::new(path)),
+            Board::Sim { .. } => &mut plan,
+        }
+        .input("--calibration", self.calibration.as_deref())
+        .output("--poses", self.poses.as_deref())
+        .output("--record", self.record.as_deref());
+        plan
+    }
 }
 
 type Topics = (Bus, RefCell<OmniTopics>);
@@ -168,6 +199,8 @@ struct Prepared {
 
 impl Prepared {
     fn new(live: &Live) -> Result<Self, HapticsError> {
+        // Before anything is opened: no output may destroy an input or an existing file.
+        live.files().check()?;
         // The bus: every stage published; a bus that cannot be opened is an error (another
         // `haptics omni` on the same root, or /dev/shm unusable), not a silent loss.
         let topics = match &live.ipc_root {
@@ -179,11 +212,14 @@ impl Prepared {
             None => device_model(&sim::OmniSimConfig::omni_v2()).map_err(OmniError::Model)?,
         };
         let poses = match &live.poses {
-            Some(p) => Some(PoseLog::create(p).map_err(|e| FileError::new("--poses", p, e))?),
+            Some(p) => Some(PoseLog::create("--poses", p, live.force)?),
             None => None,
         };
         let recorder = match &live.record {
-            Some(p) => Some(OmniRecorder::create(p).map_err(|e| FileError::new("--record", p, e))?),
+            Some(p) => Some(OmniRecorder::create(p, live.force).map_err(|e| match e {
+                RecordError::File(e) => HapticsError::Files(e),
+                e => FileError::new("--record", p, e).into(),
+            })?),
             None => None,
         };
         Ok(Self {
@@ -195,7 +231,7 @@ impl Prepared {
     }
 
     fn run(&mut self, live: &Live, stop: &AtomicBool) -> Outcome {
-        let (result, errors) = {
+        let ran = {
             let mut sinks: Vec<&mut dyn Sink> = Vec::new();
             if let Some(p) = self.poses.as_mut() {
                 sinks.push(p);
@@ -209,15 +245,36 @@ impl Prepared {
             }
             let topics = self.topics.as_ref().map(|(_, t)| t);
             let intent = move || topics.map(current_intent);
-            let (result, mut sinks) = match on_board(live, self.model, stop, sinks, intent) {
-                Ok(r) => r,
-                Err(e) => return Outcome::failed(e),
-            };
-            for s in sinks.iter_mut() {
-                s.finish();
+            on_board(live, self.model, stop, sinks, intent).map(|(result, mut sinks)| {
+                let started = !matches!(
+                    result,
+                    Err(OmniError::Connect(_) | OmniError::Model(_) | OmniError::Control(_))
+                );
+                for s in sinks.iter_mut() {
+                    // A run that never reached the board leaves no output behind.
+                    if started { s.finish() } else { s.discard() }
+                }
+                let errors = sinks.iter().filter_map(|s| s.error()).collect::<Vec<_>>();
+                let failed = sinks
+                    .iter()
+                    .filter(|s| s.failed())
+                    .filter_map(|s| s.error())
+                    .collect::<Vec<_>>();
+                (result, errors, failed)
+            })
+        };
+        let (result, errors, failed) = match ran {
+            Ok(r) => r,
+            Err(e) => {
+                // No board: the outputs created for the run are removed again.
+                if let Some(p) = self.poses.as_mut() {
+                    p.discard();
+                }
+                if let Some(r) = self.recorder.as_mut() {
+                    r.discard();
+                }
+                return Outcome::failed(e);
             }
-            let errors = sinks.iter().filter_map(|s| s.error()).collect::<Vec<_>>();
-            (result, errors)
         };
         let recorded = self.recorder.as_ref().map(|r| r.messages);
         let ipc = self.topics.as_ref().map(|(_, t)| {
@@ -229,11 +286,13 @@ impl Prepared {
             })
         });
         let summary = |s: &OmniStats| summary(s, &errors, recorded, ipc.as_ref());
+        let output_failed = (!failed.is_empty()).then(|| HapticsError::OutputFailed(failed));
         match result {
             Ok(stats) => Outcome {
                 summary: Some(summary(&stats)),
-                error: None,
+                error: output_failed,
             },
+            // A safety stop is the first thing the user must hear of (exit 3).
             Err(e) => Outcome {
                 summary: e.stats().map(summary),
                 error: Some(e.into()),
@@ -254,11 +313,14 @@ fn open_bus(root: &str) -> Result<Topics, HapticsError> {
         })
 }
 
-fn load_model(path: &Path) -> Result<omni_track::Device<f64>, FileError> {
+/// The largest DEVICE.json `--calibration` reads (an Omni's is about 20 KB).
+pub const MAX_CALIBRATION_BYTES: u64 = 16 << 20;
+
+fn load_model(path: &Path) -> Result<omni_track::Device<f64>, HapticsError> {
     let text =
-        std::fs::read_to_string(path).map_err(|e| FileError::new("--calibration", path, e))?;
+        cli_support::files::read_input_to_string("--calibration", path, MAX_CALIBRATION_BYTES)?;
     omni_track::io::parse_device(&text)
-        .map_err(|e| FileError::new("--calibration", path, e.to_string()))
+        .map_err(|e| FileError::new("--calibration", path, e.to_string()).into())
 }
 
 type Ran<'a> = (Result<OmniStats, OmniError>, Vec<&'a mut dyn Sink>);
@@ -291,7 +353,7 @@ where
             let r = run(&mut link, model, options, stop, &mut hooks);
             Ok((r, hooks.sinks))
         }
-        Board::Replay { file, pace } => {
+        Board::Replay { file, pace, .. } => {
             let name = live.board.name();
             let track = read_omni_frames(file).map_err(|source| HapticsError::Replay {
                 what: format!("--device {name}"),
@@ -350,7 +412,7 @@ fn run_reconnecting(
             return Err(OmniError::Lost(e, stats));
         }
         eprintln!("haptics: {e}; waiting up to {reconnect} s for it to come back");
-        let deadline = Instant::now() + Duration::from_secs_f64(reconnect);
+        let deadline = Instant::now() + cli_support::seconds::duration(reconnect);
         match link.reopen(deadline) {
             Ok(()) => eprintln!("haptics: {} is back, connecting again", link.name()),
             Err(reason) => {

@@ -81,13 +81,23 @@ pub enum OmniError {
     Control(omni_control::ControlError),
     /// The board went away mid-run (the link failed, or no sensor frame for
     /// [`board::omni::DEVICE_TIMEOUT`]); zero currents were commanded (if the link still took
-    /// bytes) and the figures so far are attached.
-    #[error("{0}; the coils were commanded off")]
+    /// bytes: `safe_state_commanded` in the figures says whether) and the figures so far are
+    /// attached.
+    #[error("{0}; {outputs}", outputs = lost_outputs(.1))]
     Lost(OmniSessionError, Box<OmniStats>),
     /// The board reported (or had latched) a fault other than a watchdog trip; the run ended
     /// in the safe state.
     #[error("the board reported a fault, stopped in the safe state: {0:?}")]
     Fault(FaultReport, Box<OmniStats>),
+}
+
+/// What became of the coils when the board was lost, as the figures say.
+fn lost_outputs(stats: &OmniStats) -> &'static str {
+    if stats.safe_state_commanded {
+        "the coils were commanded off"
+    } else {
+        "zero currents could not be sent (the board's watchdog turns its coils off)"
+    }
 }
 
 impl OmniError {
@@ -425,7 +435,7 @@ impl<'o> Driver<'o> {
             start,
             end: options
                 .duration
-                .map(|d| start + Duration::from_secs_f64(d.max(0.0))),
+                .map(|d| start + cli_support::seconds::duration(d)),
             next_status: options.status_every.map(|_| start),
             next_sink_status: start + SINK_STATUS_PERIOD,
             last_seq: None,
@@ -443,6 +453,10 @@ impl<'o> Driver<'o> {
     ) -> Result<(), OmniSessionError> {
         loop {
             if stop.load(Ordering::Relaxed) || self.end.is_some_and(|e| Instant::now() >= e) {
+                return Ok(());
+            }
+            // An output file that cannot be written ends the run (the caller reports it).
+            if hooks.sinks.iter().any(|s| s.failed()) {
                 return Ok(());
             }
             self.frames.clear();
@@ -566,7 +580,7 @@ impl<'o> Driver<'o> {
             if let Some(line) = hooks.status.as_mut() {
                 line(&self.stats.status_line());
             }
-            self.next_status = Some(due + Duration::from_secs_f64(every));
+            self.next_status = Some(due + cli_support::seconds::duration(every));
         }
         if Instant::now() >= self.next_sink_status {
             let received_ns = nanos(received.duration_since(self.start));

@@ -3,8 +3,9 @@
 //! [`FrameOutcome`](super::FrameOutcome). A sink never stops the loop: it keeps its first
 //! error and stops writing.
 
-use std::fs::File;
 use std::io::{BufWriter, Write};
+
+use cli_support::files::{FileError, OutputFile};
 
 use nalgebra::Vector3;
 use serde_json::json;
@@ -18,17 +19,25 @@ pub trait Sink {
     fn frame(&mut self, outcome: &FrameOutcome);
     /// The loop figures (every status period and once at the end); `t_ns` since the start.
     fn status(&mut self, t_ns: u64, stats: &OmniStats);
-    /// The run is over: flush and close.
+    /// The run is over: flush and close (an output file is renamed into place).
     fn finish(&mut self);
+    /// The run failed before its loop started: remove what was created (an output's partial
+    /// file), so that a failed start leaves no trace.
+    fn discard(&mut self) {}
     /// The first error, if writing stopped.
     fn error(&self) -> Option<String>;
+    /// Whether an output file could not be written: the loop stops (a run whose recording is
+    /// lost is not worth going on with), and `haptics` exits 1. IPC sinks never fail a run.
+    fn failed(&self) -> bool {
+        false
+    }
 }
 
 /// `--poses FILE.csv`: one row per frame: the board's frame number, the tracker's pose, and
 /// the command in force (the one answering this frame, or the previous one when this frame
 /// arrived in a batch and was not answered; `latency_us` is then empty).
 pub struct PoseLog {
-    out: Option<BufWriter<File>>,
+    out: Option<BufWriter<OutputFile>>,
     error: Option<String>,
 }
 
@@ -37,18 +46,32 @@ pub const POSE_LOG_HEADER: &str =
     "frame_seq,device_time_us,status,x_m,y_m,z_m,ux,uy,uz,fx_n,fy_n,fz_n,i0_a,i1_a,i2_a,latency_us";
 
 impl PoseLog {
-    /// Creates `path` and writes the header.
-    pub fn create(path: &std::path::Path) -> Result<Self, std::io::Error> {
-        let mut out = BufWriter::new(File::create(path)?);
-        writeln!(out, "{POSE_LOG_HEADER}")?;
-        Ok(Self {
+    /// Creates `path` (its partial file, renamed into place at the end) and writes the
+    /// header; `flag` names it in errors, `overwrite` is `--force`.
+    pub fn create(flag: &str, path: &std::path::Path, overwrite: bool) -> Result<Self, FileError> {
+        let mut out = BufWriter::new(OutputFile::create(flag, path, overwrite)?);
+        let header = writeln!(out, "{POSE_LOG_HEADER}");
+        let mut log = Self {
             out: Some(out),
             error: None,
-        })
+        };
+        if let Err(e) = header {
+            log.fail(&e);
+        }
+        Ok(log)
     }
 
-    fn fail(&mut self, e: std::io::Error) {
-        self.error.get_or_insert_with(|| e.to_string());
+    fn fail(&mut self, e: &dyn std::fmt::Display) {
+        let partial = self
+            .out
+            .as_ref()
+            .and_then(|o| o.get_ref().partial())
+            .map(|p| format!("; what was written is in {}", p.display()))
+            .unwrap_or_default();
+        let flag = self.out.as_ref().map_or("--poses", |o| o.get_ref().flag());
+        self.error
+            .get_or_insert_with(|| format!("{flag}: cannot write: {e}{partial}"));
+        // Dropped without a commit: the partial file stays.
         self.out = None;
     }
 }
@@ -90,22 +113,40 @@ impl Sink for PoseLog {
             latency,
         );
         if let Err(e) = r {
-            self.fail(e);
+            self.fail(&e);
         }
     }
 
     fn status(&mut self, _: u64, _: &OmniStats) {}
 
     fn finish(&mut self) {
-        if let Some(mut out) = self.out.take()
-            && let Err(e) = out.flush()
-        {
-            self.fail(e);
+        let Some(mut out) = self.out.take() else {
+            return;
+        };
+        let committed = match out.flush() {
+            Err(e) => Err(e.to_string()),
+            Ok(()) => match out.into_inner() {
+                Err(e) => Err(e.into_error().to_string()),
+                Ok(file) => file.commit().map_err(|e| e.to_string()),
+            },
+        };
+        if let Err(e) = committed {
+            self.error.get_or_insert(e);
+        }
+    }
+
+    fn discard(&mut self) {
+        if let Some(out) = self.out.take() {
+            out.into_parts().0.discard();
         }
     }
 
     fn error(&self) -> Option<String> {
         self.error.clone()
+    }
+
+    fn failed(&self) -> bool {
+        self.error.is_some()
     }
 }
 
@@ -169,9 +210,9 @@ pub struct OmniRecorder {
 }
 
 impl OmniRecorder {
-    /// Creates `path` with the Omni channels.
-    pub fn create(path: &std::path::Path) -> Result<Self, RecordError> {
-        let mut file = Recorder::create(path)?;
+    /// Creates `path` with the Omni channels; `overwrite` is `--force`.
+    pub fn create(path: &std::path::Path, overwrite: bool) -> Result<Self, RecordError> {
+        let mut file = Recorder::create(path, overwrite)?;
         let channels = [
             file.channel("/omni/frame", FRAME_SCHEMA)?,
             file.channel("/omni/pose", POSE_SCHEMA)?,
@@ -193,12 +234,25 @@ impl OmniRecorder {
         };
         for (k, m) in messages {
             if let Err(e) = file.write(self.channels[*k], ns, m) {
-                self.error.get_or_insert_with(|| e.to_string());
-                self.file = None;
+                self.fail(&e);
                 return;
             }
         }
         self.messages = file.messages;
+    }
+
+    /// The first error ends the recording; the partial file stays, readable up to its last
+    /// closed chunk, and `messages` counts what is in it.
+    fn fail(&mut self, e: &RecordError) {
+        let partial = self
+            .file
+            .as_ref()
+            .and_then(Recorder::partial)
+            .map(|p| format!("; the recording so far is in {}", p.display()))
+            .unwrap_or_default();
+        self.error
+            .get_or_insert_with(|| format!("--record: {e}{partial}"));
+        self.file = None;
     }
 }
 
@@ -286,15 +340,34 @@ impl Sink for OmniRecorder {
     }
 
     fn finish(&mut self) {
-        if let Some(file) = self.file.take()
-            && let Err(e) = file.finish()
-        {
-            self.error.get_or_insert_with(|| e.to_string());
+        let Some(file) = self.file.take() else {
+            return;
+        };
+        let partial = file.partial().map(std::path::Path::to_path_buf);
+        match file.finish() {
+            Ok(n) => self.messages = n,
+            Err(e) => {
+                let kept = partial
+                    .map(|p| format!("; the recording so far is in {}", p.display()))
+                    .unwrap_or_default();
+                self.error
+                    .get_or_insert_with(|| format!("--record: {e}{kept}"));
+            }
+        }
+    }
+
+    fn discard(&mut self) {
+        if let Some(file) = self.file.take() {
+            file.discard();
         }
     }
 
     fn error(&self) -> Option<String> {
         self.error.clone()
+    }
+
+    fn failed(&self) -> bool {
+        self.error.is_some()
     }
 }
 

@@ -74,11 +74,15 @@ pub struct VirtualBoardArgs {
     /// Also make this path a symlink to the pty (replaced if it is a symlink already).
     #[arg(long)]
     pub link: Option<PathBuf>,
-    /// Write the ground truth of every frame the board emits to this CSV file.
+    /// Write the ground truth of every frame the board emits to this CSV file (FILE.partial
+    /// until the board stops).
     #[arg(long)]
     pub truth: Option<PathBuf>,
-    /// Stop after this many seconds (default: until Ctrl-C).
+    /// Replace an existing `--truth` file.
     #[arg(long)]
+    pub force: bool,
+    /// Stop after this many seconds, at most 30 days (default: until Ctrl-C).
+    #[arg(long, value_parser = cli_support::seconds::positive())]
     pub duration: Option<f64>,
     /// Seed of the board's noise and its simulated user.
     #[arg(long, default_value_t = 1)]
@@ -87,10 +91,10 @@ pub struct VirtualBoardArgs {
     #[arg(long, value_name = "N")]
     pub garbage_every: Option<u32>,
     /// Inject garbage only during the first S seconds.
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", value_parser = cli_support::seconds::positive())]
     pub garbage_for: Option<f64>,
     /// Close the pty after S seconds (the device vanishing) and exit.
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", value_parser = cli_support::seconds::positive())]
     pub vanish_after: Option<f64>,
     /// Label every frame with this protocol version (a board with other firmware).
     #[arg(long, value_name = "MAJOR.MINOR", value_parser = parse_version)]
@@ -186,6 +190,8 @@ pub enum ServeError {
         /// Why not.
         reason: String,
     },
+    /// `--truth` refused by the output rules, or not created.
+    Files(cli_support::files::FileError),
     /// `--truth` could not be written.
     Truth {
         /// The file.
@@ -205,6 +211,7 @@ impl fmt::Display for ServeError {
             Self::Link { path, reason } => write!(f, "--link {}: {reason}", path.display()),
             Self::Tablet { path, reason } => write!(f, "--tablet {}: {reason}", path.display()),
             Self::Truth { path, reason } => write!(f, "--truth {}: {reason}", path.display()),
+            Self::Files(e) => write!(f, "{e}"),
         }
     }
 }
@@ -254,12 +261,11 @@ pub fn run_cli(
     stop: &AtomicBool,
     ready: &mut dyn FnMut(&str),
 ) -> Result<ServeReport, ServeError> {
-    let positive = |flag: &str, v: Option<f64>| {
-        crate::flags::positive_seconds(flag, v).map_err(ServeError::Options)
-    };
-    positive("--duration", args.duration)?;
-    positive("--garbage-for", args.garbage_for)?;
-    positive("--vanish-after", args.vanish_after)?;
+    cli_support::files::FilePlan::new(args.force)
+        .input("--link", args.link.as_deref())
+        .output("--truth", args.truth.as_deref())
+        .check()
+        .map_err(ServeError::Files)?;
     if args.garbage_every == Some(0) {
         return Err(ServeError::Options(
             "--garbage-every 0: must be at least 1 (a corrupt frame after every N-th frame)".into(),
@@ -311,7 +317,7 @@ struct Outgoing {
     garbage_frames: u64,
     rng: u64,
     protocol: Option<ProtocolVersion>,
-    truth: Option<(PathBuf, std::io::BufWriter<std::fs::File>)>,
+    truth: Option<(PathBuf, std::io::BufWriter<cli_support::files::OutputFile>)>,
     error: Option<ServeError>,
     dropped_bytes: u64,
 }
@@ -473,12 +479,9 @@ pub fn serve<B: Served>(
         .ok_or_else(|| ServeError::Pty("the pty has no name".into()))?;
     let truth = match &args.truth {
         Some(file) => {
-            let mut w = std::fs::File::create(file)
+            let mut w = cli_support::files::OutputFile::create("--truth", file, args.force)
                 .map(std::io::BufWriter::new)
-                .map_err(|e| ServeError::Truth {
-                    path: file.clone(),
-                    reason: e.to_string(),
-                })?;
+                .map_err(ServeError::Files)?;
             writeln!(w, "{}", board.truth_header()).map_err(|e| ServeError::Truth {
                 path: file.clone(),
                 reason: e.to_string(),
@@ -497,7 +500,7 @@ pub fn serve<B: Served>(
     }
 
     let start = Instant::now();
-    let seconds = |s: f64| start + Duration::from_secs_f64(s);
+    let seconds = |s: f64| start + cli_support::seconds::duration(s);
     let end = args.duration.map(seconds);
     let vanish = args.vanish_after.map(seconds);
     let mut out = Outgoing {
@@ -574,13 +577,17 @@ pub fn serve<B: Served>(
     {
         let _ = std::fs::remove_file(link);
     }
-    if let Some((file, mut w)) = out.truth.take()
-        && let Err(e) = w.flush()
-    {
-        return Err(ServeError::Truth {
-            path: file,
-            reason: e.to_string(),
-        });
+    if let Some((file, w)) = out.truth.take() {
+        // Renamed into place only when every row was written (else it stays FILE.partial).
+        let written = match (&out.error, w.into_inner()) {
+            (Some(_), _) => Ok(()),
+            (None, Ok(w)) => w.commit().map_err(ServeError::Files),
+            (None, Err(e)) => Err(ServeError::Truth {
+                path: file,
+                reason: e.error().to_string(),
+            }),
+        };
+        written?;
     }
     report.frames = out.frames;
     report.garbage_frames = out.garbage_frames;
