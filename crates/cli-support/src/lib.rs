@@ -24,6 +24,49 @@ pub mod testing;
 
 use std::borrow::Cow;
 
+/// What an error means for a program's exit status: the codes every binary of the workspace
+/// exits with (README, "Exit codes").
+///
+/// | code | meaning |
+/// |---|---|
+/// | 0 | success |
+/// | 1 | runtime failure: a file, a port, a board, the bus did not do what was needed |
+/// | 2 | usage error: a flag clap rejects, or a flag value the program rejects after parsing (an output that would destroy an input, an existing output without `--force`) |
+/// | 3 | safety stop: the board reported a fault, or it was lost or fell silent mid-run; its outputs (coils, magnet) were commanded off |
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ExitKind {
+    /// Exit 2.
+    Usage,
+    /// Exit 1.
+    Runtime,
+    /// Exit 3.
+    SafetyStop,
+}
+
+impl ExitKind {
+    /// The exit code.
+    #[must_use]
+    pub fn code(self) -> u8 {
+        match self {
+            Self::Runtime => 1,
+            Self::Usage => 2,
+            Self::SafetyStop => 3,
+        }
+    }
+}
+
+impl files::FileError {
+    /// [`ExitKind::Usage`] for a refusal by the output rules, else [`ExitKind::Runtime`].
+    #[must_use]
+    pub fn exit_kind(&self) -> ExitKind {
+        if self.is_usage() {
+            ExitKind::Usage
+        } else {
+            ExitKind::Runtime
+        }
+    }
+}
+
 /// How many characters of an offending input an error message quotes at most.
 pub const EXCERPT_CHARS: usize = 40;
 

@@ -23,29 +23,7 @@ use crate::omni::OmniError;
 use crate::replay::ReplayError;
 use crate::virtual_board::ServeError;
 
-/// What an error means for the program's exit status.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ExitKind {
-    /// A flag clap rejects, or a flag value the program rejects after parsing: exit 2.
-    Usage,
-    /// A file, a port, a board or the bus did not do what was needed: exit 1.
-    Runtime,
-    /// The board reported a fault, or was lost or fell silent mid-run; its outputs were
-    /// commanded off: exit 3.
-    SafetyStop,
-}
-
-impl ExitKind {
-    /// The exit code.
-    #[must_use]
-    pub fn code(self) -> u8 {
-        match self {
-            Self::Runtime => 1,
-            Self::Usage => 2,
-            Self::SafetyStop => 3,
-        }
-    }
-}
+pub use cli_support::ExitKind;
 
 /// An input file named on the command line that cannot be used (read, parsed or created).
 #[derive(Debug, thiserror::Error)]
@@ -160,7 +138,7 @@ impl HapticsError {
         use ExitKind::{Runtime, SafetyStop, Usage};
         match self {
             Self::Usage(_) => Usage,
-            Self::Files(e) if e.is_usage() => Usage,
+            Self::Files(e) => e.exit_kind(),
             Self::Omni(OmniError::Lost(..) | OmniError::Fault(..)) => SafetyStop,
             Self::MagPen(e) => match e {
                 HostError::Record(crate::record::RecordError::File(e)) if e.is_usage() => Usage,

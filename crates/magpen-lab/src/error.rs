@@ -37,6 +37,9 @@ pub enum LabError {
     /// The JSON report could not be formed.
     #[error("cannot form the JSON report: {0}")]
     Json(#[from] serde_json::Error),
+    /// An output refused by the output rules (exit 2), or not written (exit 1).
+    #[error(transparent)]
+    Files(#[from] cli_support::files::FileError),
 }
 
 impl LabError {
@@ -47,10 +50,14 @@ impl LabError {
     }
 }
 
-/// The exit codes of every program of this workspace (README, "Exit codes").
-pub mod exit {
-    /// A runtime failure (a file that cannot be read, a run that failed).
-    pub const FAILURE: u8 = 1;
-    /// A usage error (bad flags; clap exits with it too).
-    pub const USAGE: u8 = 2;
+impl LabError {
+    /// The exit status it gives (the workspace's codes, `cli_support::ExitKind`).
+    #[must_use]
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Self::Files(e) => e.exit_kind(),
+            _ => cli_support::ExitKind::Runtime,
+        }
+        .code()
+    }
 }

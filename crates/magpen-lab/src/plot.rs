@@ -271,10 +271,16 @@ impl Chart {
         canvas.rgb
     }
 
-    /// Renders and writes a PNG file.
-    pub fn write_png(&self, file: &std::path::Path) -> io::Result<()> {
+    /// Renders the chart as a PNG file's bytes.
+    pub fn png(&self) -> io::Result<Vec<u8>> {
+        let mut bytes = Vec::new();
+        self.write_png(&mut bytes)?;
+        Ok(bytes)
+    }
+
+    /// Renders the chart and writes it as PNG to `out`.
+    pub fn write_png(&self, out: impl io::Write) -> io::Result<()> {
         let rgb = self.render();
-        let out = io::BufWriter::new(std::fs::File::create(file)?);
         let mut encoder = png::Encoder::new(out, self.size.0, self.size.1);
         encoder.set_color(png::ColorType::Rgb);
         encoder.set_depth(png::BitDepth::Eight);

@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{ArgGroup, Parser};
+use cli_support::files::{FilePlan, write_output};
 use magpen_lab::LabError;
-use magpen_lab::error::exit;
 use magpen_lab::eval::{self, EvalSetup};
 use mpcc::controller::ControllerKind;
 use mpcc::path::{Path, Shape};
@@ -47,6 +47,10 @@ struct Args {
     /// Every control step as CSV: t, pen, magnet, set-point, intensity, solve time.
     #[arg(long, value_name = "OUT.csv")]
     trace: Option<PathBuf>,
+    /// Replace existing output files (without it, an existing output is refused; an output
+    /// that is also the `--path` input is refused in any case).
+    #[arg(long)]
+    force: bool,
 }
 
 /// A finite number > 0.
@@ -75,6 +79,13 @@ impl Args {
 }
 
 fn run(args: &Args) -> Result<(), LabError> {
+    // Before anything is read: no output may destroy the input or an existing file.
+    FilePlan::new(args.force)
+        .input("--path", args.path.as_deref())
+        .output("--json", args.json.as_deref())
+        .output("--plot", args.plot.as_deref())
+        .output("--trace", args.trace.as_deref())
+        .check()?;
     let (path, source) = args.reference()?;
     let setup = EvalSetup::new(path, args.controller, args.user, args.seed);
     let result = eval::run(&setup).map_err(|source| LabError::Run {
@@ -101,7 +112,7 @@ fn run(args: &Args) -> Result<(), LabError> {
     });
     let text = serde_json::to_string_pretty(&report)?;
     match &args.json {
-        Some(file) => std::fs::write(file, text + "\n").map_err(LabError::write(file))?,
+        Some(file) => write_output("--json", file, args.force, (text + "\n").as_bytes())?,
         None => println!("{text}"),
     }
     if let Some(file) = &args.plot {
@@ -112,7 +123,8 @@ fn run(args: &Args) -> Result<(), LabError> {
             args.user.name(),
             args.seed
         ));
-        chart.write_png(file).map_err(LabError::write(file))?;
+        let png = chart.png().map_err(LabError::write(file))?;
+        write_output("--plot", file, args.force, &png)?;
     }
     if let Some(file) = &args.trace {
         let mut csv = String::from(
@@ -134,7 +146,7 @@ fn run(args: &Args) -> Result<(), LabError> {
                 opt(t.solve_time),
             ));
         }
-        std::fs::write(file, csv).map_err(LabError::write(file))?;
+        write_output("--trace", file, args.force, csv.as_bytes())?;
     }
     Ok(())
 }
@@ -145,7 +157,7 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("magpen-eval: {e}");
-            ExitCode::from(exit::FAILURE)
+            ExitCode::from(e.exit_code())
         }
     }
 }

@@ -14,8 +14,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
+use cli_support::files::{FilePlan, write_output};
 use magpen_lab::LabError;
-use magpen_lab::error::exit;
 use magpen_lab::eval::{self, EvalMetrics, EvalSetup};
 use magpen_lab::plot::{Chart, PALETTE, Series};
 use mpcc::controller::ControllerKind;
@@ -29,11 +29,16 @@ use sim::UserProfile;
 #[derive(Parser, Debug)]
 #[command(name = "magpen-experiments", version)]
 struct Args {
-    /// Where the tables and figures go (created if missing).
+    /// Where the tables and figures go (created if missing; one with files in it needs
+    /// `--force`).
     out_dir: PathBuf,
     /// Simulated participants per condition (seeds 1..=N).
     #[arg(long, default_value_t = 12, value_parser = clap::value_parser!(u64).range(2..))]
     participants: u64,
+    /// Write into an OUT_DIR that has files in it (replacing the tables and figures of an
+    /// earlier run); without it, such a directory is refused.
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Clone, Copy)]
@@ -114,16 +119,27 @@ fn metrics_json(job: &Job, m: &EvalMetrics) -> serde_json::Value {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    match run(&args.out_dir, args.participants) {
+    match run(&args.out_dir, args.participants, args.force) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("magpen-experiments: {e}");
-            ExitCode::from(exit::FAILURE)
+            ExitCode::from(e.exit_code())
         }
     }
 }
 
-fn run(out: &std::path::Path, participants: u64) -> Result<(), LabError> {
+/// Writes `bytes` to `out/name` (as `name.partial`, renamed when complete). The directory as a
+/// whole was checked at the start (`--force` for one with files in it), so each file replaces
+/// what a previous run left.
+fn save(out: &std::path::Path, name: &str, bytes: &[u8]) -> Result<(), LabError> {
+    Ok(write_output("OUT_DIR", &out.join(name), true, bytes)?)
+}
+
+fn run(out: &std::path::Path, participants: u64, force: bool) -> Result<(), LabError> {
+    // Before anything runs: an output directory with files in it is kept unless --force.
+    FilePlan::new(force)
+        .output_directory("OUT_DIR", out)
+        .check()?;
     std::fs::create_dir_all(out).map_err(LabError::write(out))?;
     let seeds: Vec<u64> = (1..=participants).collect();
     let mut all_json = Vec::new();
@@ -180,8 +196,7 @@ fn run(out: &std::path::Path, participants: u64) -> Result<(), LabError> {
             w / wo
         );
     }
-    std::fs::write(out.join("experiment1.md"), md)
-        .map_err(LabError::write(out.join("experiment1.md")))?;
+    save(out, "experiment1.md", md.as_bytes())?;
     all_json.extend(jobs.iter().zip(&results).map(|(j, m)| metrics_json(j, m)));
 
     // Experiment 2.
@@ -238,8 +253,7 @@ fn run(out: &std::path::Path, participants: u64) -> Result<(), LabError> {
             t.0, t.1, t.2
         );
     }
-    std::fs::write(out.join("experiment2.md"), md)
-        .map_err(LabError::write(out.join("experiment2.md")))?;
+    save(out, "experiment2.md", md.as_bytes())?;
     all_json.extend(jobs.iter().zip(&results).map(|(j, m)| metrics_json(j, m)));
 
     // The figure: d(pen, s(θ)) over time for a typical participant (the one whose speed is
@@ -272,27 +286,31 @@ fn run(out: &std::path::Path, participants: u64) -> Result<(), LabError> {
                 .collect(),
             width: 2,
         });
-        r.drawing(format!(
+        let name = format!("experiment2_dog_{}.png", c.name());
+        let chart = r.drawing(format!(
             "dog, {}, participant {typical} ({speed_mm:.0} mm/s)",
             c.name()
-        ))
-        .write_png(&out.join(format!("experiment2_dog_{}.png", c.name())))
-        .map_err(LabError::write(
-            out.join(format!("experiment2_dog_{}.png", c.name())),
-        ))?;
+        ));
+        save(
+            out,
+            &name,
+            &chart.png().map_err(LabError::write(out.join(&name)))?,
+        )?;
     }
-    Chart {
+    let name = "experiment2_setpoint_distance.png";
+    let chart = Chart {
         title: format!("d(pen, s(theta)), dog, participant {typical} ({speed_mm:.0} mm/s)"),
         x_label: "time (s)".into(),
         y_label: "d (mm)".into(),
         series,
         equal_aspect: false,
         size: (1000, 500),
-    }
-    .write_png(&out.join("experiment2_setpoint_distance.png"))
-    .map_err(LabError::write(
-        out.join("experiment2_setpoint_distance.png"),
-    ))?;
+    };
+    save(
+        out,
+        name,
+        &chart.png().map_err(LabError::write(out.join(name)))?,
+    )?;
 
     // Every controller on every shape and user profile.
     let mut jobs = Vec::new();
@@ -365,14 +383,11 @@ fn run(out: &std::path::Path, participants: u64) -> Result<(), LabError> {
             let _ = writeln!(md, "- {n}");
         }
     }
-    std::fs::write(out.join("matrix.md"), md).map_err(LabError::write(out.join("matrix.md")))?;
+    save(out, "matrix.md", md.as_bytes())?;
     all_json.extend(jobs.iter().zip(&results).map(|(j, m)| metrics_json(j, m)));
 
     let doc = json!({ "participants": participants, "runs": all_json });
-    std::fs::write(
-        out.join("results.json"),
-        serde_json::to_string_pretty(&doc)? + "\n",
-    )
-    .map_err(LabError::write(out.join("results.json")))?;
+    let text = serde_json::to_string_pretty(&doc)? + "\n";
+    save(out, "results.json", text.as_bytes())?;
     Ok(())
 }
