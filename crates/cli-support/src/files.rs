@@ -134,8 +134,9 @@ pub enum FileError {
 }
 
 impl FileError {
-    /// Whether the command line is at fault (exit status 2): a refusal by the plan's rules,
-    /// not a failure of the system or a malformed file (exit status 1).
+    /// Whether the command line is at fault (exit status 2): a refusal by the plan's rules
+    /// (an output that is an input or another output, an existing output without `--force`),
+    /// not a place that cannot be written or a file that cannot be read (exit status 1).
     #[must_use]
     pub fn is_usage(&self) -> bool {
         matches!(
@@ -144,8 +145,6 @@ impl FileError {
                 | Self::TwoOutputs { .. }
                 | Self::Exists { .. }
                 | Self::PartialExists { .. }
-                | Self::NoDirectory { .. }
-                | Self::IsDirectory { .. }
         )
     }
 
