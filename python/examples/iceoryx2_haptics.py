@@ -243,7 +243,8 @@ class Qos:
     safe_overflow: bool
     buffer: int
     history: int
-    max_publishers: int = 2
+    # One publisher on a host topic: the host (a second host on the root is refused).
+    max_publishers: int = 1
     max_subscribers: int = 8
 
 
@@ -256,6 +257,7 @@ def _state(buffer: int) -> Qos:
 
 
 def _input(buffer: int, history: int) -> Qos:
+    # Inputs come from other processes, several at once if need be.
     return Qos(safe_overflow=True, buffer=buffer, history=history, max_publishers=4)
 
 

@@ -29,6 +29,16 @@
 //! Nothing is dropped silently: the publisher's counters reach `OmniStatusSample::ipc_dropped`
 //! ([`OmniTopics::publish_status`] fills it in) and every subscriber knows what it missed.
 //!
+//! # One host per root
+//! Every topic the host publishes admits one publisher ([`HOST_PUBLISHERS`]). A second host
+//! on the same root cannot create its publishers: [`Bus::publisher`] (and so
+//! [`OmniTopics::open`], [`MagPenTopics::open`]) fails with [`IpcError::AlreadyPublished`],
+//! naming the root, the topic and the process in the way (pid, node name — see
+//! [`Bus::with_name`] — and executable). The two inputs admit [`INPUT_PUBLISHERS`] senders.
+//! A process killed with `SIGKILL` leaves its ports registered; they are removed before they
+//! can refuse anyone (node creation cleans dead nodes up, and a refused publisher cleans up
+//! and tries once more).
+//!
 //! Ports use `ipc_threadsafe::Service`: the topic sets are `Send`, so a loop may be moved to
 //! its own thread (the cost is one uncontended mutex per operation). The node does not install
 //! signal handlers (the host's Ctrl-C handler stays in charge).
@@ -38,8 +48,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-use iceoryx2::identifiers::UniquePublisherId;
-use iceoryx2::node::NodeCreationFailure;
+use iceoryx2::identifiers::{UniqueNodeId, UniquePublisherId};
+use iceoryx2::node::{NodeCreationFailure, NodeView};
 use iceoryx2::port::publisher::{Publisher as IoxPublisher, PublisherCreateError};
 use iceoryx2::port::subscriber::{Subscriber as IoxSubscriber, SubscriberCreateError};
 use iceoryx2::port::{BackpressureAction, BackpressureInfo, LoanError, ReceiveError, SendError};
@@ -85,6 +95,14 @@ pub enum IpcError {
         /// iceoryx2's reason.
         error: ServiceNameError,
     },
+    /// iceoryx2 rejected the node's name (longer than 128 bytes).
+    #[error("node name {name:?}: {error}")]
+    NodeName {
+        /// The name asked for.
+        name: String,
+        /// iceoryx2's reason.
+        error: SemanticStringError,
+    },
     /// The node could not be created (shared memory, permissions).
     #[error("cannot create the iceoryx2 node: {0}")]
     Node(NodeCreationFailure),
@@ -99,7 +117,23 @@ pub enum IpcError {
         /// iceoryx2's reason.
         error: PublishSubscribeOpenOrCreateError,
     },
-    /// A publisher port could not be created (e.g. the service's publisher limit).
+    /// A host topic already has its one publisher ([`HOST_PUBLISHERS`]) in a live process:
+    /// another host publishes on this root. Its samples and ours would interleave, each with
+    /// its own `seq`, so no subscriber could tell; the second host is refused instead.
+    #[error(
+        "IPC root {root:?}: {topic} already has its publisher{}: one host per root",
+        other.as_ref().map_or_else(String::new, |o| format!(" ({o})"))
+    )]
+    AlreadyPublished {
+        /// The root.
+        root: String,
+        /// The topic below the root.
+        topic: &'static str,
+        /// The process that publishes it, as far as iceoryx2 can tell (boxed: keeps the
+        /// error small on the hot path's `Result`s).
+        other: Option<Box<OtherPublisher>>,
+    },
+    /// A publisher port could not be created (e.g. an input's publisher limit).
     #[error("cannot create a publisher on {name:?}: {error}")]
     Publisher {
         /// The full service name.
@@ -141,12 +175,54 @@ pub enum IpcError {
     },
 }
 
+/// The process behind a publisher that is in the way ([`IpcError::AlreadyPublished`]): what
+/// iceoryx2's node registry says about its node.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct OtherPublisher {
+    /// Its process id.
+    pub pid: Option<i32>,
+    /// Its node's name (`haptics omni`, see [`BusOptions::node_name`]); `None` if unnamed.
+    pub node: Option<String>,
+    /// The file name of its executable, if iceoryx2 could read it.
+    pub executable: Option<String>,
+    /// iceoryx2 sees the process dead but could not remove its node (another user's, or
+    /// being cleaned up by another process right now).
+    pub dead: bool,
+}
+
+impl fmt::Display for OtherPublisher {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let mut parts = Vec::new();
+        if let Some(pid) = self.pid {
+            parts.push(format!("pid {pid}"));
+        }
+        if let Some(node) = &self.node {
+            parts.push(format!("node {node:?}"));
+        }
+        if let Some(exe) = &self.executable {
+            parts.push(format!("executable {exe}"));
+        }
+        if self.dead {
+            parts.push("dead, not cleaned up yet".into());
+        }
+        if parts.is_empty() {
+            f.write_str("another process")
+        } else {
+            f.write_str(&parts.join(", "))
+        }
+    }
+}
+
 /// How a [`Bus`] is set up.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct BusOptions {
     /// The first part of every service name: `ROOT/omni/pose`. Default `haptics`; tests use a
     /// unique one (`test-<pid>-<n>/haptics`) so that parallel runs never meet.
     pub root: String,
+    /// The iceoryx2 node's name (e.g. `haptics omni`), which other processes see in the node
+    /// registry and a refused second host names ([`IpcError::AlreadyPublished`]). Default
+    /// `None`: unnamed.
+    pub node_name: Option<String>,
     /// How long a publish on a stream topic may wait for a subscriber with a full buffer before
     /// it drops the sample for that subscriber (and counts it). Default zero: the loop never
     /// waits; the 1 s buffer is the slack. A non-zero budget is spent per stalled subscriber
@@ -158,6 +234,7 @@ impl Default for BusOptions {
     fn default() -> Self {
         Self {
             root: DEFAULT_ROOT.to_string(),
+            node_name: None,
             retry_budget: Duration::ZERO,
         }
     }
@@ -187,17 +264,35 @@ impl Bus {
         })
     }
 
-    /// A bus with explicit options.
+    /// A bus under `root` whose node is called `name` (`haptics omni`): what a refused second
+    /// host reads about this one.
+    pub fn with_name(root: &str, name: &str) -> Result<Self, IpcError> {
+        Self::with_options(BusOptions {
+            root: root.to_string(),
+            node_name: Some(name.to_string()),
+            ..BusOptions::default()
+        })
+    }
+
+    /// A bus with explicit options. Creating the node removes what dead processes left
+    /// behind (iceoryx2's default), so a host killed with `SIGKILL` does not keep the next one
+    /// on its root out.
     pub fn with_options(options: BusOptions) -> Result<Self, IpcError> {
         check_root(&options.root)?;
         // Without this call iceoryx2 ignores IOX2_LOG_LEVEL and prints a warning per node
         // ("no config file was loaded"); errors still show.
         set_log_level_from_env_or(LogLevel::Error);
-        let node = NodeBuilder::new()
+        let mut builder = NodeBuilder::new()
             // The host installs its own Ctrl-C handler; iceoryx2 must not replace it.
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<Svc>()
-            .map_err(IpcError::Node)?;
+            .signal_handling_mode(SignalHandlingMode::Disabled);
+        if let Some(name) = &options.node_name {
+            let node_name = NodeName::new(name).map_err(|error| IpcError::NodeName {
+                name: name.clone(),
+                error,
+            })?;
+            builder = builder.name(&node_name);
+        }
+        let node = builder.create::<Svc>().map_err(IpcError::Node)?;
         Ok(Self { node, options })
     }
 
@@ -257,32 +352,44 @@ impl Bus {
     }
 
     /// A publisher on `T`'s topic, with `T::QOS`.
+    ///
+    /// A host topic ([`Direction::FromHost`]) has one publisher per root: while another live
+    /// process (or this one) has it, this fails with [`IpcError::AlreadyPublished`], naming
+    /// that process. A publisher left behind by a dead process is removed first (its node
+    /// cleaned up) and does not count.
     pub fn publisher<T: IpcPayload + ZeroCopySend + fmt::Debug>(
         &self,
     ) -> Result<Publisher<T>, IpcError> {
         let (name, service) = self.open_service::<T>()?;
         let dropped = Arc::new(AtomicU64::new(0));
-        let counter = Arc::clone(&dropped);
-        let budget = self.options.retry_budget;
-        // Called by iceoryx2 only on a non-overflowing service whose subscriber buffer is
-        // full: retry within the budget, then drop for that subscriber and count it.
-        let handler = move |info: &BackpressureInfo| {
-            if info.elapsed_time < budget {
-                BackpressureAction::Retry
-            } else {
-                counter.fetch_add(1, Ordering::Relaxed);
-                BackpressureAction::DiscardData
+        let port = match self.create_port(&service, &dropped) {
+            Err(PublisherCreateError::ExceedsMaxSupportedPublishers) => {
+                // Perhaps a killed process's port, until its node is cleaned up (node
+                // creation does that, but without waiting for a cleaner in another process).
+                self.cleanup_dead_nodes_waiting();
+                self.create_port(&service, &dropped)
             }
+            other => other,
         };
-        let port = service
-            .publisher_builder()
-            .backpressure_strategy(BackpressureStrategy::DiscardData)
-            .set_backpressure_handler(handler)
-            .create()
-            .map_err(|error| IpcError::Publisher {
-                name: name.clone(),
-                error,
-            })?;
+        let port = match port {
+            Ok(port) => port,
+            Err(PublisherCreateError::ExceedsMaxSupportedPublishers)
+                if T::DIRECTION == Direction::FromHost =>
+            {
+                return Err(self.already_published::<T>(&service, None));
+            }
+            Err(error) => return Err(IpcError::Publisher { name, error }),
+        };
+        // The limit is the creator's: a service created by a participant that admits more
+        // publishers (an older build, a mirror with other settings) still gets one host.
+        if T::DIRECTION == Direction::FromHost
+            && service.dynamic_config().number_of_publishers() > HOST_PUBLISHERS
+        {
+            self.cleanup_dead_nodes_waiting();
+            if service.dynamic_config().number_of_publishers() > HOST_PUBLISHERS {
+                return Err(self.already_published::<T>(&service, Some(port.id())));
+            }
+        }
         let spare = port.loan_uninit().ok();
         Ok(Publisher {
             spare,
@@ -294,6 +401,84 @@ impl Bus {
             failed: 0,
             dropped,
         })
+    }
+
+    /// A publisher port on `service` whose backpressure handler counts into `dropped`.
+    fn create_port<T: IpcPayload + ZeroCopySend + fmt::Debug>(
+        &self,
+        service: &PubSubFactory<Svc, T, ()>,
+        dropped: &Arc<AtomicU64>,
+    ) -> Result<IoxPublisher<Svc, T, ()>, PublisherCreateError> {
+        let counter = Arc::clone(dropped);
+        let budget = self.options.retry_budget;
+        // Called by iceoryx2 only on a non-overflowing service whose subscriber buffer is
+        // full: retry within the budget, then drop for that subscriber and count it.
+        let handler = move |info: &BackpressureInfo| {
+            if info.elapsed_time < budget {
+                BackpressureAction::Retry
+            } else {
+                counter.fetch_add(1, Ordering::Relaxed);
+                BackpressureAction::DiscardData
+            }
+        };
+        service
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .set_backpressure_handler(handler)
+            .create()
+    }
+
+    /// Removes dead processes' nodes, waiting up to 100 ms for each one that another process
+    /// is cleaning up right now. For start-up only (it may wait), never the loop.
+    fn cleanup_dead_nodes_waiting(&self) {
+        self.node
+            .blocking_cleanup_dead_nodes(Duration::from_millis(100));
+    }
+
+    /// The error for a host topic whose publisher is taken: names the process of the first
+    /// publisher on `service` other than `except` (our own port, if it was created).
+    fn already_published<T: IpcPayload + ZeroCopySend + fmt::Debug>(
+        &self,
+        service: &PubSubFactory<Svc, T, ()>,
+        except: Option<UniquePublisherId>,
+    ) -> IpcError {
+        let mut node = None;
+        service.dynamic_config().list_publishers(|p| {
+            if Some(p.publisher_id) == except {
+                CallbackProgression::Continue
+            } else {
+                node = Some(p.node_id);
+                CallbackProgression::Stop
+            }
+        });
+        IpcError::AlreadyPublished {
+            root: self.options.root.clone(),
+            topic: T::TOPIC,
+            other: node.map(|id| Box::new(self.describe_node(id))),
+        }
+    }
+
+    /// What the node registry says about node `id`.
+    fn describe_node(&self, id: UniqueNodeId) -> OtherPublisher {
+        let state = Node::<Svc>::state_of(self.node.config(), id).ok().flatten();
+        let (details, dead) = match &state {
+            Some(NodeState::Alive(view)) => (view.details().clone(), false),
+            Some(NodeState::Dead(view)) => (view.details().clone(), true),
+            _ => (None, false),
+        };
+        let pid = details
+            .as_ref()
+            .map(|d| d.process_id().value())
+            .or_else(|| id.pid::<Svc>().ok().map(|p| p.value()));
+        OtherPublisher {
+            pid,
+            node: details
+                .as_ref()
+                .map(|d| d.name().to_string())
+                .filter(|n| !n.is_empty()),
+            executable: details.as_ref().map(|d| d.executable().to_string()),
+            dead,
+        }
     }
 
     /// A subscriber on `T`'s topic, with `T::QOS` (and the service's history).
@@ -861,6 +1046,155 @@ mod tests {
         std::thread::sleep(Duration::from_millis(2));
         let b = monotonic_ns();
         assert!(a > 0 && b >= a + 1_000_000, "{a} {b}");
+    }
+
+    #[test]
+    fn a_second_publisher_on_a_host_topic_is_refused_naming_root_topic_and_process() {
+        let root = unique_root();
+        let first = Bus::with_name(&root, "haptics test-first").unwrap();
+        let publisher = first.publisher::<OmniPoseSample>().unwrap();
+        // Another node (as another host would have), same root.
+        let second = Bus::with_name(&root, "haptics test-second").unwrap();
+        let e = second.publisher::<OmniPoseSample>().unwrap_err();
+        let IpcError::AlreadyPublished {
+            root: r,
+            topic,
+            other,
+        } = &e
+        else {
+            panic!("{e:?}");
+        };
+        assert_eq!((r.as_str(), *topic), (root.as_str(), "omni/pose"));
+        let other = other.as_ref().expect("the other publisher's process");
+        assert_eq!(other.pid, Some(std::process::id() as i32), "{other:?}");
+        assert_eq!(other.node.as_deref(), Some("haptics test-first"));
+        assert!(!other.dead);
+        let message = e.to_string();
+        for part in [
+            root.as_str(),
+            "omni/pose",
+            "haptics test-first",
+            &format!("pid {}", std::process::id()),
+        ] {
+            assert!(message.contains(part), "{part:?} not in {message}");
+        }
+        // The same bus cannot have two either.
+        assert!(matches!(
+            first.publisher::<OmniPoseSample>(),
+            Err(IpcError::AlreadyPublished { .. })
+        ));
+        // Subscribers are not limited by it.
+        let _sub = second.subscriber::<OmniPoseSample>().unwrap();
+        // Once the first is gone, the topic is free again.
+        drop(publisher);
+        let mut p = second.publisher::<OmniPoseSample>().unwrap();
+        assert_eq!(p.publish(&OmniPoseSample::ZERO).unwrap(), 0);
+    }
+
+    #[test]
+    fn a_second_host_topic_set_is_refused_and_the_first_goes_on() {
+        let root = unique_root();
+        let first_bus = Bus::with_name(&root, "haptics omni").unwrap();
+        let mut first = OmniTopics::open(&first_bus).unwrap();
+        let second_bus = Bus::new(&root).unwrap();
+        let e = OmniTopics::open(&second_bus).unwrap_err();
+        assert!(
+            matches!(
+                &e,
+                IpcError::AlreadyPublished {
+                    topic: "omni/frame",
+                    ..
+                }
+            ),
+            "{e:?}"
+        );
+        assert!(e.to_string().contains("\"haptics omni\""), "{e}");
+        // The refused one took nothing: the first still publishes on every topic.
+        assert_eq!(first.publish_pose(&OmniPoseSample::ZERO).unwrap(), 0);
+        assert_eq!(first.publish_status(&OmniStatusSample::ZERO).unwrap(), 0);
+        drop(first);
+        OmniTopics::open(&second_bus).unwrap();
+
+        let magpen = MagPenTopics::open(&first_bus).unwrap();
+        let e = MagPenTopics::open(&second_bus).unwrap_err();
+        assert!(
+            matches!(
+                &e,
+                IpcError::AlreadyPublished {
+                    topic: "magpen/pen",
+                    ..
+                }
+            ),
+            "{e:?}"
+        );
+        drop(magpen);
+        MagPenTopics::open(&second_bus).unwrap();
+    }
+
+    #[test]
+    fn inputs_admit_several_senders() {
+        let root = unique_root();
+        let host = Bus::new(&root).unwrap();
+        let mut intents = host.subscriber_with_history::<OmniIntentSample>(0).unwrap();
+        let apps: Vec<Bus> = (0..INPUT_PUBLISHERS)
+            .map(|_| Bus::new(&root).unwrap())
+            .collect();
+        let mut senders: Vec<_> = apps
+            .iter()
+            .map(|a| a.publisher::<OmniIntentSample>().unwrap())
+            .collect();
+        for s in &mut senders {
+            s.publish(&OmniIntentSample::new(0, 0, [0.0; 3])).unwrap();
+        }
+        let mut n = 0;
+        while intents.receive().unwrap().is_some() {
+            n += 1;
+        }
+        assert_eq!(n, INPUT_PUBLISHERS);
+        // Beyond the limit: the ordinary publisher error, not "another host".
+        let e = host.publisher::<OmniIntentSample>().unwrap_err();
+        assert!(matches!(e, IpcError::Publisher { .. }), "{e:?}");
+    }
+
+    #[test]
+    fn a_host_topic_created_with_room_for_more_publishers_still_gets_one() {
+        // A participant with other port limits (an older build) created the service first.
+        let root = unique_root();
+        let bus = Bus::with_name(&root, "haptics first").unwrap();
+        let q = OmniPoseSample::QOS;
+        let name = ServiceName::new(&bus.service_name(OmniPoseSample::TOPIC)).unwrap();
+        let _service = bus
+            .node()
+            .service_builder(&name)
+            .publish_subscribe::<OmniPoseSample>()
+            .enable_safe_overflow(q.safe_overflow)
+            .subscriber_max_buffer_size(q.buffer)
+            .history_size(q.history)
+            .max_publishers(4)
+            .max_subscribers(q.max_subscribers)
+            .create()
+            .unwrap();
+        let first = bus.publisher::<OmniPoseSample>().unwrap();
+        let second = Bus::with_name(&root, "haptics second").unwrap();
+        let e = second.publisher::<OmniPoseSample>().unwrap_err();
+        let IpcError::AlreadyPublished { other, .. } = &e else {
+            panic!("{e:?}");
+        };
+        // It names the first publisher's node, not the refused port's own.
+        let other = other.as_ref().unwrap();
+        assert_eq!(other.node.as_deref(), Some("haptics first"), "{other:?}");
+        assert_eq!(other.pid, Some(std::process::id() as i32));
+        drop(first);
+        Bus::new(&root)
+            .unwrap()
+            .publisher::<OmniPoseSample>()
+            .unwrap();
+    }
+
+    #[test]
+    fn node_names_are_checked() {
+        let e = Bus::with_name(&unique_root(), &"x".repeat(200)).unwrap_err();
+        assert!(matches!(e, IpcError::NodeName { .. }), "{e:?}");
     }
 
     #[test]

@@ -60,6 +60,16 @@ pub const DEFAULT_INTENT_TIMEOUT_MS: u32 = 100;
 /// The default root of every topic name (`haptics/omni/pose`, …).
 pub const DEFAULT_ROOT: &str = "haptics";
 
+/// Publishers a host topic (`Direction::FromHost`) admits: one, the host. A second one is a
+/// second host on the same root, whose samples would interleave with the first one's (each
+/// with its own `seq`, so no subscriber would even see a gap); iceoryx2 refuses it and
+/// [`Bus::publisher`](crate::Bus::publisher) says so ([`IpcError::AlreadyPublished`](crate::IpcError::AlreadyPublished)).
+pub const HOST_PUBLISHERS: usize = 1;
+/// Publishers an input topic (`Direction::ToHost`: `omni/intent`, `magpen/reference`) admits.
+/// These legitimately have several: they are sent by other processes (an application, a
+/// script, a GUI next to it), and the host keeps the newest valid sample whoever sent it.
+pub const INPUT_PUBLISHERS: usize = 4;
+
 /// Which way a topic flows.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Direction {
@@ -92,36 +102,37 @@ pub struct Qos {
 }
 
 impl Qos {
-    /// A stream with room for `buffer` samples per subscriber: nothing overwritten, no
-    /// history, two publishers, eight subscribers.
+    /// A stream published by the host with room for `buffer` samples per subscriber: nothing
+    /// overwritten, no history, [`HOST_PUBLISHERS`] publisher, eight subscribers.
     pub const fn stream(buffer: usize) -> Qos {
         Qos {
             safe_overflow: false,
             buffer,
             history: 0,
-            max_publishers: 2,
+            max_publishers: HOST_PUBLISHERS,
             max_subscribers: 8,
         }
     }
-    /// A state published by the host: the newest wins, a late subscriber gets the last one.
+    /// A state published by the host: the newest wins, a late subscriber gets the last one;
+    /// [`HOST_PUBLISHERS`] publisher, eight subscribers.
     pub const fn state(buffer: usize) -> Qos {
         Qos {
             safe_overflow: true,
             buffer,
             history: 1,
-            max_publishers: 2,
+            max_publishers: HOST_PUBLISHERS,
             max_subscribers: 8,
         }
     }
-    /// An input from other processes: the newest wins, four senders. `history` 0 for an
-    /// intent (one from before the host started must not act), 1 for a reference path (a host
-    /// started after the sender still gets it).
+    /// An input from other processes: the newest wins, [`INPUT_PUBLISHERS`] senders. `history`
+    /// 0 for an intent (one from before the host started must not act), 1 for a reference path
+    /// (a host started after the sender still gets it).
     pub const fn input(buffer: usize, history: usize) -> Qos {
         Qos {
             safe_overflow: true,
             buffer,
             history,
-            max_publishers: 4,
+            max_publishers: INPUT_PUBLISHERS,
             max_subscribers: 8,
         }
     }
@@ -918,6 +929,31 @@ mod tests {
         assert_eq!(OmniIntentSample::DIRECTION, Direction::ToHost);
         assert_eq!(OmniCommandSample::QOS, Qos::stream(1024));
         const { assert!(OmniPoseSample::QOS.safe_overflow && !OmniFrameSample::QOS.safe_overflow) };
+    }
+
+    #[test]
+    fn host_topics_admit_one_publisher_and_inputs_several() {
+        fn check<T: IpcPayload>() {
+            let (want, subscribers) = match T::DIRECTION {
+                Direction::FromHost => (1, 8),
+                Direction::ToHost => (4, 8),
+            };
+            assert_eq!(T::QOS.max_publishers, want, "{}", T::TOPIC);
+            assert_eq!(T::QOS.max_subscribers, subscribers, "{}", T::TOPIC);
+        }
+        check::<OmniFrameSample>();
+        check::<OmniPoseSample>();
+        check::<OmniCommandSample>();
+        check::<OmniStatusSample>();
+        check::<OmniIntentSample>();
+        check::<MagPenPenSample>();
+        check::<MagPenPlanSample>();
+        check::<MagPenCommandSample>();
+        check::<MagPenStatusSample>();
+        check::<MagPenReferenceSample>();
+        assert_eq!(OmniIntentSample::DIRECTION, Direction::ToHost);
+        assert_eq!(MagPenReferenceSample::DIRECTION, Direction::ToHost);
+        assert_eq!(MagPenPlanSample::DIRECTION, Direction::FromHost);
     }
 
     #[test]

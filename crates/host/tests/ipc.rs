@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use haptics_ipc::*;
 use host::echo::Echo;
-use iceoryx2::prelude::ZeroCopySend;
+use iceoryx2::prelude::{PortFactory, ZeroCopySend};
 
 /// Counts the allocations of threads that ask for it (so parallel tests do not interfere).
 struct CountingAllocator;
@@ -425,10 +425,15 @@ fn a_killed_subscriber_is_cleaned_up_and_stops_counting_drops() {
 }
 
 fn subscribed(bus: &Bus) -> bool {
-    // A probe publisher on the same service sees the echo's subscriber.
-    bus.publisher::<OmniCommandSample>()
-        .map(|p| p.subscriber_count() > 0)
-        .unwrap_or(false)
+    // The service's own count (a probe publisher would be refused: the topic has one, the
+    // host's).
+    let name =
+        iceoryx2::prelude::ServiceName::new(&bus.service_name(OmniCommandSample::TOPIC)).unwrap();
+    bus.node()
+        .service_builder(&name)
+        .publish_subscribe::<OmniCommandSample>()
+        .open()
+        .is_ok_and(|s| s.dynamic_config().number_of_subscribers() > 0)
 }
 
 #[test]
@@ -436,6 +441,7 @@ fn a_retry_budget_bounds_the_wait_for_a_stalled_subscriber() {
     let bus = Bus::with_options(BusOptions {
         root: unique_root("budget"),
         retry_budget: Duration::from_micros(200),
+        ..BusOptions::default()
     })
     .unwrap();
     let mut publisher = bus.publisher::<MagPenCommandSample>().unwrap();
