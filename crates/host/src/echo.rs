@@ -125,7 +125,7 @@ pub fn run(args: &EchoArgs, stop: &AtomicBool) -> Result<EchoSummary, EchoError>
             )));
         }
     };
-    let bus = Bus::new(root)?;
+    let bus = Bus::with_name(root, "haptics echo")?;
     let ctx = Ctx {
         bus: &bus,
         count: args.count,

@@ -47,6 +47,19 @@ impl ExitKind {
     }
 }
 
+/// What `haptics` says when the bus under `--ipc-root root` cannot be opened: `error`, with
+/// the root (which [`haptics_ipc::IpcError::AlreadyPublished`] names already) and what to do.
+pub fn ipc_message(root: &str, error: &haptics_ipc::IpcError) -> String {
+    match error {
+        haptics_ipc::IpcError::AlreadyPublished { .. } => {
+            format!("{error} (end that one, or run this one with another --ipc-root, or --no-ipc)")
+        }
+        _ => format!(
+            "IPC (--ipc-root {root}): {error} (another haptics on this root? --no-ipc runs without)"
+        ),
+    }
+}
+
 /// An input file named on the command line that cannot be used (read, parsed or created).
 #[derive(Debug, thiserror::Error)]
 #[error("{flag} {}: {source}", path.display())]
@@ -115,10 +128,9 @@ pub enum HapticsError {
         /// Why not.
         source: ReplayError,
     },
-    /// The IPC bus could not be opened.
-    #[error(
-        "IPC (--ipc-root {root}): {source} (another haptics on this root? --no-ipc runs without)"
-    )]
+    /// The IPC bus could not be opened, e.g. another host publishes on the root
+    /// ([`haptics_ipc::IpcError::AlreadyPublished`]).
+    #[error("{}", ipc_message(root, source))]
     Ipc {
         /// The root asked for.
         root: String,
@@ -203,5 +215,16 @@ mod tests {
             path: "/dev/null".into(),
         };
         assert_eq!(HapticsError::from(open).exit_code(), 1);
+        let taken = haptics_ipc::IpcError::AlreadyPublished {
+            root: "r".into(),
+            topic: "omni/frame",
+            other: None,
+        };
+        let ipc = HapticsError::Ipc {
+            root: "r".into(),
+            source: taken,
+        };
+        assert_eq!(ipc.exit_code(), 1);
+        assert!(ipc.to_string().contains("\"r\": omni/frame"), "{ipc}");
     }
 }

@@ -146,6 +146,11 @@ fn replay_magpen(args: &ReplayArgs, pen: Vec<(u64, [f64; 2])>, stop: &AtomicBool
         Ok(o) => o,
         Err(e) => return Outcome::failed(e),
     };
+    // The bus first: a second host on the root is refused before anything else.
+    let ipc = match crate::magpen::Ipc::for_options(&options, "haptics replay") {
+        Ok(ipc) => ipc,
+        Err(e) => return outcome(Err(e)),
+    };
     let board = match magpen_lab::eval::virtual_board() {
         Ok(b) => StageSession::new(SimLink::new(b)),
         Err(e) => return Outcome::failed(HapticsError::VirtualMagPen(e)),
@@ -156,6 +161,7 @@ fn replay_magpen(args: &ReplayArgs, pen: Vec<(u64, [f64; 2])>, stop: &AtomicBool
         board,
         &mut recorded,
         &options,
+        ipc,
         stop,
         &mut status,
     ))

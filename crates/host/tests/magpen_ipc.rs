@@ -1,5 +1,6 @@
 //! `haptics magpen` on the IPC bus: the plan (the MPCC's horizon) is published, and a
-//! reference sent by another process replaces the one in force mid-run.
+//! reference sent by another process replaces the one in force mid-run; a second host on the
+//! same root is refused.
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -79,4 +80,48 @@ fn the_plan_is_published_and_a_reference_from_another_process_takes_over() {
     }
     // θ never decreases along a plan.
     assert!(p.theta[..11].windows(2).all(|w| w[1] >= w[0] - 1e-9));
+}
+
+#[test]
+fn a_second_magpen_host_on_the_same_root_is_refused_before_it_records() {
+    let root = format!("test-magpen-ipc-{}-second", std::process::id());
+    let magpen = |duration: &str| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_haptics"));
+        c.args(["magpen", "--shape", "line", "--duration", duration])
+            .args(["--status-every", "0", "--ipc-root", &root]);
+        c
+    };
+    let mut first = magpen("5")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Plans flow: the first host's publishers all exist.
+    let bus = Bus::new(&root).unwrap();
+    let mut plans = bus.subscriber::<MagPenPlanSample>().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while plans.receive().unwrap().is_none() {
+        assert!(first.try_wait().unwrap().is_none(), "the first host ended");
+        assert!(Instant::now() < deadline, "no plan after 30 s");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let record = std::env::temp_dir().join(format!("{root}.mcap"));
+    let second = magpen("5").arg("--record").arg(&record).output().unwrap();
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert_eq!(second.status.code(), Some(1), "{err}");
+    for part in [
+        root.as_str(),
+        "magpen/pen",
+        "\"haptics magpen\"",
+        &format!("pid {}", first.id()),
+    ] {
+        assert!(err.contains(part), "{part:?} not in: {err}");
+    }
+    assert!(!record.exists());
+    let out = first.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }

@@ -1,5 +1,6 @@
 //! `haptics omni` on the IPC bus, across processes: a second process receives every published
-//! pose, and force intents published by another process drive the coils (`--app external`).
+//! pose, and force intents published by another process drive the coils (`--app external`);
+//! a second host on the same root is refused, a killed one does not keep the next one out.
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -133,4 +134,104 @@ fn intents_from_another_process_drive_the_coils() {
         forces.last()
     );
     std::fs::remove_file(&poses).ok();
+}
+
+/// Waits until the host on `root` publishes poses (its publishers all exist then). Panics if
+/// `host` ends first, or after a patience that only a hang exceeds.
+fn wait_until_publishing(host: &mut std::process::Child, root: &str) {
+    let bus = Bus::new(root).unwrap();
+    let mut poses = bus.subscriber::<OmniPoseSample>().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while poses.receive().unwrap().is_none() {
+        if let Some(status) = host.try_wait().unwrap() {
+            panic!("the first host ended ({status}) before publishing");
+        }
+        assert!(Instant::now() < deadline, "no pose after 30 s");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+#[test]
+fn a_second_host_on_the_same_root_is_refused_and_the_first_goes_on() {
+    let root = root("second-host");
+    let mut first = haptics()
+        .args(["omni", "--device", "sim", "--duration", "5"])
+        .args(["--status-every", "0", "--ipc-root", &root])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_until_publishing(&mut first, &root);
+    // The second one would write these; it is refused before it creates either.
+    let poses = std::env::temp_dir().join(format!("{root}-second.csv"));
+    let record = std::env::temp_dir().join(format!("{root}-second.mcap"));
+    let second = haptics()
+        .args(["omni", "--device", "sim", "--duration", "5"])
+        .args(["--status-every", "0", "--ipc-root", &root, "--poses"])
+        .arg(&poses)
+        .arg("--record")
+        .arg(&record)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert_eq!(second.status.code(), Some(1), "{err}");
+    for part in [
+        root.as_str(),
+        "omni/frame",
+        "already has its publisher",
+        "\"haptics omni\"",
+        &format!("pid {}", first.id()),
+    ] {
+        assert!(err.contains(part), "{part:?} not in: {err}");
+    }
+    assert!(second.stdout.is_empty(), "no summary: the loop never ran");
+    assert!(!poses.exists() && !record.exists());
+    // The first was not disturbed: it ran its five seconds, alone on its topics.
+    let out = first.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let frames = summary["frames"].as_u64().unwrap();
+    assert!(frames > 1000, "{summary}");
+    assert_eq!(
+        summary["ipc"]["counters"]["pose"]["published"].as_u64(),
+        Some(frames),
+        "{summary}"
+    );
+}
+
+#[test]
+fn a_host_killed_with_sigkill_does_not_keep_the_next_one_out() {
+    let root = root("killed-host");
+    let mut first = haptics()
+        .args(["omni", "--device", "sim", "--duration", "60"])
+        .args(["--status-every", "0", "--ipc-root", &root])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_until_publishing(&mut first, &root);
+    first.kill().unwrap(); // SIGKILL: its ports stay registered in shared memory
+    first.wait().unwrap();
+    let next = haptics()
+        .args(["omni", "--device", "sim", "--duration", "1"])
+        .args(["--status-every", "0", "--ipc-root", &root])
+        .output()
+        .unwrap();
+    assert!(
+        next.status.success(),
+        "{}",
+        String::from_utf8_lossy(&next.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&next.stdout).unwrap();
+    let frames = summary["frames"].as_u64().unwrap();
+    assert!(frames > 0, "{summary}");
+    assert_eq!(
+        summary["ipc"]["counters"]["pose"]["published"].as_u64(),
+        Some(frames),
+        "{summary}"
+    );
 }

@@ -11,7 +11,7 @@ use protocol::device::DeviceKind;
 use sim::UserProfile;
 
 use super::pens::TabletPen;
-use super::{HostError, LoopStats, MagPenOptions, outcome, reference};
+use super::{HostError, Ipc, LoopStats, MagPenOptions, outcome, reference};
 use crate::digitizer::{EvdevPen, MapArgs};
 use crate::error::HapticsError;
 use crate::flags::{Outcome, usage};
@@ -97,6 +97,7 @@ fn run_serial(
     args: &MagPenArgs,
     tablet: &std::path::Path,
     options: &MagPenOptions,
+    ipc: Option<Ipc>,
     stop: &AtomicBool,
     status: &mut dyn FnMut(&str),
 ) -> Result<LoopStats, HostError> {
@@ -111,7 +112,14 @@ fn run_serial(
     )
     .map_err(HostError::Connect)?;
     let session = StageSession::after_handshake(link, &connected.leftover);
-    super::run(session, &mut TabletPen::new(pen), options, stop, status)
+    super::run(
+        session,
+        &mut TabletPen::new(pen),
+        options,
+        ipc,
+        stop,
+        status,
+    )
 }
 
 /// Runs `haptics magpen`.
@@ -120,9 +128,15 @@ pub fn run_cli(args: &MagPenArgs, stop: &AtomicBool) -> Outcome {
         Ok(o) => o,
         Err(e) => return Outcome::failed(e),
     };
+    // The bus first: a second host on the root is refused before the tablet or the board
+    // is opened, the recording created or the stage homed.
+    let ipc = match Ipc::for_options(&options, "haptics magpen") {
+        Ok(ipc) => ipc,
+        Err(e) => return outcome(Err(e)),
+    };
     let mut status = |line: &str| eprintln!("{line}");
     outcome(match &args.tablet {
-        Some(tablet) => run_serial(args, tablet, &options, stop, &mut status),
-        None => super::run_sim(&options, stop, &mut status),
+        Some(tablet) => run_serial(args, tablet, &options, ipc, stop, &mut status),
+        None => super::run_sim(&options, ipc, stop, &mut status),
     })
 }

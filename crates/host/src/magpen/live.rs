@@ -40,11 +40,34 @@ impl Publishing {
     }
 }
 
-/// The open IPC topics of a run.
-struct Topics {
+/// The open IPC topics of a run. Opened first, before [`run`] is given a board: a second
+/// host on the root is refused before any file is created or board opened.
+pub struct Ipc {
     bus: Bus,
     topics: MagPenTopics,
     publishing: Publishing,
+}
+
+impl Ipc {
+    /// The topics under `options.ipc_root` (`None` without IPC), on a node called `node_name`
+    /// (`haptics magpen`). Refused while another host publishes there
+    /// ([`haptics_ipc::IpcError::AlreadyPublished`], naming it).
+    pub fn for_options(
+        options: &MagPenOptions,
+        node_name: &str,
+    ) -> Result<Option<Self>, HostError> {
+        let Some(root) = &options.ipc_root else {
+            return Ok(None);
+        };
+        let failed = |e| HostError::Ipc(root.clone(), e);
+        let bus = Bus::with_name(root, node_name).map_err(failed)?;
+        let topics = MagPenTopics::open(&bus).map_err(failed)?;
+        Ok(Some(Self {
+            bus,
+            topics,
+            publishing: Publishing::default(),
+        }))
+    }
 }
 
 /// One stroke's state: from the pen touching down to its lift.
@@ -78,7 +101,7 @@ struct Loop<'a, L: Link, P> {
     /// The reference in force: `--path`/`--shape`, replaced whenever another process sends one.
     path: Path,
     controller: Box<dyn Controller>,
-    topics: Option<Topics>,
+    topics: Option<Ipc>,
     plan_stages: Vec<PlanStage>,
     recorder: Option<MagPenRecorder>,
     stats: LoopStats,
@@ -93,13 +116,15 @@ struct Loop<'a, L: Link, P> {
 }
 
 /// Runs the live loop on `link` with pen readings from `pen` until the duration ends or
-/// `stop` is set; `status` receives a line every `status_every` seconds. The board is homed
-/// first (a real board takes seconds), then strokes follow one another. Every way out
-/// commands the safe state (magnet off, stage held) first.
+/// `stop` is set, publishing on `ipc` (opened by the caller with [`Ipc::for_options`] before
+/// it opened the board; `None`: no IPC); `status` receives a line every `status_every`
+/// seconds. The board is homed first (a real board takes seconds), then strokes follow one
+/// another. Every way out commands the safe state (magnet off, stage held) first.
 pub fn run<L: Link, P: PenSource<L>>(
     mut link: StageSession<L>,
     pen: &mut P,
     options: &MagPenOptions,
+    ipc: Option<Ipc>,
     stop: &AtomicBool,
     status: &mut dyn FnMut(&str),
 ) -> Result<LoopStats, HostError> {
@@ -108,19 +133,7 @@ pub fn run<L: Link, P: PenSource<L>>(
         return Err(HostError::OutsideTravel);
     }
     // Everything that takes time is set up before the board is: once homed, it expects a
-    // command at least every 50 ms (its watchdog).
-    let topics = match &options.ipc_root {
-        Some(root) => {
-            let bus = Bus::new(root).map_err(HostError::Ipc)?;
-            let topics = MagPenTopics::open(&bus).map_err(HostError::Ipc)?;
-            Some(Topics {
-                bus,
-                topics,
-                publishing: Publishing::default(),
-            })
-        }
-        None => None,
-    };
+    // command at least every 50 ms (its watchdog). The bus came first (the caller's).
     let recorder = match &options.record {
         Some(file) => Some(MagPenRecorder::create(file).map_err(HostError::Record)?),
         None => None,
@@ -148,7 +161,7 @@ pub fn run<L: Link, P: PenSource<L>>(
         cfg,
         path: options.path.clone(),
         controller,
-        topics,
+        topics: ipc,
         plan_stages: Vec::new(),
         recorder,
         stats: LoopStats::default(),

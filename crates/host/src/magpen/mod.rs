@@ -21,7 +21,7 @@ pub mod cli;
 mod live;
 pub mod pens;
 
-pub use live::run;
+pub use live::{Ipc, run};
 
 use std::fmt;
 use std::sync::atomic::AtomicBool;
@@ -85,8 +85,8 @@ pub enum HostError {
     OutsideTravel,
     /// The recording could not be created.
     Record(RecordError),
-    /// The IPC topics could not be opened.
-    Ipc(haptics_ipc::IpcError),
+    /// The IPC topics under the root could not be opened (e.g. another host publishes there).
+    Ipc(String, haptics_ipc::IpcError),
     /// The serial port cannot be opened.
     Open(String, board::serial::OpenError),
     /// The handshake with a serial board failed.
@@ -120,10 +120,7 @@ impl fmt::Display for HostError {
             Self::Hand(e) => write!(f, "simulated user: {e}"),
             Self::OutsideTravel => f.write_str("the reference leaves the stage travel"),
             Self::Record(e) => write!(f, "--record: {e}"),
-            Self::Ipc(e) => write!(
-                f,
-                "IPC: {e} (another haptics on this root? --no-ipc runs without)"
-            ),
+            Self::Ipc(root, e) => f.write_str(&crate::error::ipc_message(root, e)),
             Self::Open(_, e) => write!(f, "--device {e}"),
             Self::Connect(e) => write!(f, "MagPen board: {e}"),
             Self::Digitizer(e) => write!(f, "digitizer: {e}"),
@@ -263,9 +260,11 @@ pub fn outcome(result: Result<LoopStats, HostError>) -> crate::flags::Outcome {
     }
 }
 
-/// Runs the loop on the virtual MagPen in this process with simulated participants.
+/// Runs the loop on the virtual MagPen in this process with simulated participants,
+/// publishing on `ipc` ([`Ipc::for_options`]).
 pub fn run_sim(
     options: &MagPenOptions,
+    ipc: Option<Ipc>,
     stop: &AtomicBool,
     status: &mut dyn FnMut(&str),
 ) -> Result<LoopStats, HostError> {
@@ -275,6 +274,7 @@ pub fn run_sim(
         StageSession::new(SimLink::new(device)),
         &mut user,
         options,
+        ipc,
         stop,
         status,
     )

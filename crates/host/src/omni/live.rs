@@ -168,11 +168,12 @@ struct Prepared {
 
 impl Prepared {
     fn new(live: &Live) -> Result<Self, HapticsError> {
-        // The bus: every stage published; a bus that cannot be opened is an error (another
-        // `haptics omni` on the same root, or /dev/shm unusable), not a silent loss.
+        // The bus first, before any file is created or the board opened: every stage
+        // published; a bus that cannot be opened is an error (another host on the same root,
+        // whose publishers are refused, or /dev/shm unusable), not a silent loss.
         let topics = match &live.ipc_root {
             None => None,
-            Some(root) => Some(open_bus(root)?),
+            Some(root) => Some(open_bus(root, node_name(&live.board))?),
         };
         let model = match &live.calibration {
             Some(path) => load_model(path)?,
@@ -242,8 +243,18 @@ impl Prepared {
     }
 }
 
-fn open_bus(root: &str) -> Result<Topics, HapticsError> {
-    Bus::new(root)
+/// What the bus's node is called: what a refused second host reads about this one.
+fn node_name(board: &Board) -> &'static str {
+    match board {
+        Board::Replay { .. } => "haptics replay",
+        Board::Sim { .. } | Board::Serial { .. } => "haptics omni",
+    }
+}
+
+/// The bus and the Omni topics; refused while another host publishes on `root`
+/// ([`haptics_ipc::IpcError::AlreadyPublished`], naming it).
+fn open_bus(root: &str, node_name: &str) -> Result<Topics, HapticsError> {
+    Bus::with_name(root, node_name)
         .and_then(|b| {
             let t = OmniTopics::open(&b)?;
             Ok((b, RefCell::new(t)))
