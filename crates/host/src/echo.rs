@@ -117,7 +117,7 @@ pub fn run(args: &EchoArgs, stop: &AtomicBool) -> Result<EchoSummary, EchoError>
     let (root, topic) = resolve_topic(&args.topic, &args.root)
         .ok_or_else(|| EchoError::UnknownTopic(args.topic.clone()))?;
     let timeout = args.timeout.map(cli_support::seconds::duration);
-    let bus = Bus::new(root)?;
+    let bus = Bus::with_name(root, "haptics echo")?;
     let ctx = Ctx {
         bus: &bus,
         count: args.count,

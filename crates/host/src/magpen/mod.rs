@@ -21,7 +21,7 @@ pub mod cli;
 mod live;
 pub mod pens;
 
-pub use live::run;
+pub use live::{Ipc, run};
 
 use std::fmt;
 use std::sync::atomic::AtomicBool;
@@ -87,8 +87,8 @@ pub enum HostError {
     OutsideTravel,
     /// The recording could not be created.
     Record(RecordError),
-    /// The IPC topics could not be opened.
-    Ipc(haptics_ipc::IpcError),
+    /// The IPC topics under the root could not be opened (e.g. another host publishes there).
+    Ipc(String, haptics_ipc::IpcError),
     /// The serial port cannot be opened.
     Open(String, board::serial::OpenError),
     /// The handshake with a serial board failed.
@@ -129,10 +129,7 @@ impl fmt::Display for HostError {
             Self::RecordingFailed(why, _) => {
                 write!(f, "--record: {why}; the run was stopped")
             }
-            Self::Ipc(e) => write!(
-                f,
-                "IPC: {e} (another haptics on this root? --no-ipc runs without)"
-            ),
+            Self::Ipc(root, e) => f.write_str(&crate::error::ipc_message(root, e)),
             Self::Open(_, e) => write!(f, "--device {e}"),
             Self::Connect(e) => write!(f, "MagPen board: {e}"),
             Self::Digitizer(e) => write!(f, "digitizer: {e}"),
@@ -272,9 +269,11 @@ pub fn outcome(result: Result<LoopStats, HostError>) -> crate::flags::Outcome {
     }
 }
 
-/// Runs the loop on the virtual MagPen in this process with simulated participants.
+/// Runs the loop on the virtual MagPen in this process with simulated participants,
+/// publishing on `ipc` ([`Ipc::for_options`]).
 pub fn run_sim(
     options: &MagPenOptions,
+    ipc: Option<Ipc>,
     stop: &AtomicBool,
     status: &mut dyn FnMut(&str),
 ) -> Result<LoopStats, HostError> {
@@ -284,6 +283,7 @@ pub fn run_sim(
         StageSession::new(SimLink::new(device)),
         &mut user,
         options,
+        ipc,
         stop,
         status,
     )
