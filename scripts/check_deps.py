@@ -81,12 +81,13 @@ OUTER = only("sim", "board", "haptics-ipc", "magpen-lab", "host")
 #: THE RULE. One row per rule: who, must not depend on what, over which edges, and why.
 RULES: tuple[Rule, ...] = (
     #    crates                           must not depend on    edges      transitively
-    Rule(only("magnetics", "protocol"),   every_but(),          ALL_KINDS, False,
-         "magnetics and protocol are leaves: no workspace dependencies at all"),
+    Rule(only("magnetics", "protocol", "cli-support"), every_but(), ALL_KINDS, False,
+         "magnetics, protocol and cli-support are leaves: no workspace dependencies at all"),
     Rule(CORE,                            OUTER,                NON_DEV,   True,
          f"{CORE} never depend (normal or build, directly or transitively) on {OUTER}"),
-    Rule(only("mpcc"),                    every_but("magnetics"), NON_DEV, False,
-         "mpcc is only a controller: of the workspace it depends on magnetics alone"),
+    Rule(only("mpcc"),                    every_but("magnetics", "cli-support"), NON_DEV, False,
+         "mpcc is only a controller: of the workspace it depends on magnetics (and the leaf "
+         "cli-support, for the excerpts its file errors quote) alone"),
     Rule(every_but("host", "magpen-lab"), only("sim"),          NON_DEV,   False,
          "only host, magpen-lab and tests (dev-dependencies) pull in sim; board only as an "
          "optional dependency behind a feature",

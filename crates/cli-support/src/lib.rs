@@ -17,6 +17,7 @@
 )]
 
 pub mod files;
+#[cfg(feature = "clap")]
 pub mod seconds;
 #[cfg(feature = "testing")]
 #[allow(clippy::panic)] // Test support: a failed check is a panic with the command line.

@@ -30,8 +30,9 @@ pub(super) fn parse(text: &str) -> Result<Vec<Vector2<f64>>, PathError> {
             return Err(PathError::Csv {
                 line,
                 message: format!(
-                    "expected 2 fields 'x,y' (m), found {} in '{row}'",
-                    fields.len()
+                    "expected 2 fields 'x,y' (m), found {} in '{}'",
+                    fields.len(),
+                    cli_support::excerpt(row)
                 ),
             });
         }
@@ -40,11 +41,17 @@ pub(super) fn parse(text: &str) -> Result<Vec<Vector2<f64>>, PathError> {
                 Ok(v) if v.is_finite() => Ok(v),
                 Ok(_) => Err(PathError::Csv {
                     line,
-                    message: format!("{name} = '{field}' is not a finite number"),
+                    message: format!(
+                        "{name} = '{}' is not a finite number",
+                        cli_support::excerpt(field)
+                    ),
                 }),
                 Err(_) => Err(PathError::Csv {
                     line,
-                    message: format!("{name} = '{field}' is not a number (expected e.g. 0.125)"),
+                    message: format!(
+                        "{name} = '{}' is not a number (expected e.g. 0.125)",
+                        cli_support::excerpt(field)
+                    ),
                 }),
             }
         };

@@ -292,7 +292,15 @@ impl Path {
             message: e.to_string(),
         };
         let handle = std::fs::File::open(file).map_err(io)?;
-        let size = handle.metadata().map_err(io)?.len();
+        let meta = handle.metadata().map_err(io)?;
+        if !meta.is_file() {
+            // A device such as /dev/zero, or a FIFO, would be read until the limit or forever.
+            return Err(io(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                "not a regular file",
+            )));
+        }
+        let size = meta.len();
         let too_large = |bytes| PathError::FileTooLarge {
             path: shown.clone(),
             bytes,

@@ -104,7 +104,10 @@ impl Cursor<'_> {
             Ok(v) if v.is_finite() => Ok(v),
             _ => Err(error(
                 start,
-                format!("number '{}' is out of range", &self.text[start..end]),
+                format!(
+                    "number '{}' is out of range",
+                    cli_support::excerpt(&self.text[start..end])
+                ),
             )),
         }
     }
