@@ -417,7 +417,7 @@ fn bad_flags_exit_2_and_bad_files_1_with_a_message() {
         (vec!["--out", out, "--current", "0"], "--current 0"),
         (
             vec!["--out", out, "--seconds-per-step=-1"],
-            "--seconds-per-step -1",
+            "--seconds-per-step <SECONDS_PER_STEP>: -1 s is out of range",
         ),
         (
             vec!["--out", out, "--device", "/dev/ttyNOPE", "--fast"],

@@ -98,7 +98,11 @@ fn each_class_of_error_gives_its_exit_code() {
         (&["omni", "--bogus"], 2, "--bogus"),
         (&["omni", "--replay-pace", "slow"], 2, "slow"),
         // A flag value rejected after parsing.
-        (&["omni", "--duration=-1", "--no-ipc"], 2, "--duration -1"),
+        (
+            &["omni", "--duration=-1", "--no-ipc"],
+            2,
+            "--duration <DURATION>: -1 s is out of range",
+        ),
         // A device that is not a serial port: a runtime failure.
         (
             &["omni", "--device", "/dev/null", "--no-ipc"],

@@ -179,6 +179,7 @@ fn a_recording_killed_mid_run_leaves_the_previous_one_and_its_own_partial_file()
     assert_eq!(std::fs::read(&file).unwrap(), b"an earlier session");
     assert!(common::recorded(&partial, "/omni/frame") >= 200);
     // The next run does not overwrite the only copy of the cut-off session without --force.
+    std::fs::remove_file(&file).unwrap();
     let out = omni_record(&file, &["--duration", "1"]);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(stderr(&out).contains(".partial exists"), "{}", stderr(&out));

@@ -26,6 +26,17 @@ struct Board {
 }
 
 impl Board {
+    /// Ends the board as Ctrl-C does (it finishes its outputs) and waits for it.
+    fn interrupt(mut self) {
+        let sent = Command::new("kill")
+            .args(["-s", "INT", &self.child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(sent.success());
+        let status = self.child.wait().unwrap();
+        assert!(status.success(), "the board ended with {status}");
+    }
+
     fn start(args: &[&str]) -> Board {
         Board::start_kind("omni", args)
     }
@@ -376,7 +387,8 @@ fn haptics_omni_over_a_pty_tracks_the_board_s_true_tool() {
     assert!(s["frames"].as_u64().unwrap() > 2000, "{s}");
     assert_eq!(s["bad_frames"].as_u64(), Some(0), "{s}");
     assert_eq!(s["safe_state_commanded"], true);
-    drop(board);
+    // Ended as by Ctrl-C: its --truth file is complete and renamed into place.
+    board.interrupt();
     // Join the host's poses with the board's ground truth on the frame number.
     let table = |p: &std::path::Path| -> std::collections::BTreeMap<u64, [f64; 3]> {
         let text = std::fs::read_to_string(p).unwrap();
@@ -516,7 +528,8 @@ fn haptics_magpen_over_a_pty_guides_the_pen_of_the_board_s_participant() {
     assert!((480.0..=520.0).contains(&rate("pen_rate_hz")), "{s}");
     assert_eq!(s["solve_failures"].as_u64(), Some(0), "{s}");
     assert_eq!(s["bad_frames"].as_u64(), Some(0), "{s}");
-    drop(board);
+    // Ended as by Ctrl-C: its --truth file is complete and renamed into place.
+    board.interrupt();
     // The board's truth while its participant drew: the pen near the path, and the magnet
     // with the pen (a host that did not guide leaves it parked at the start).
     let text = std::fs::read_to_string(&truth).unwrap();
