@@ -292,6 +292,37 @@ fn every_duration_flag_is_bounded_to_thirty_days() {
 }
 
 #[test]
+fn devices_are_refused_where_a_file_is_read_whole() {
+    let dir = dir();
+    // A reference is known by its extension: a .csv name for the device.
+    let zero_csv = dir.path().join("zero.csv");
+    std::os::unix::fs::symlink("/dev/zero", &zero_csv).unwrap();
+    let out_json = dir.path().join("out.json");
+    let (zero_csv, out_json) = (zero_csv.to_str().unwrap(), out_json.to_str().unwrap());
+    for args in [
+        &["omni", "--no-ipc", "--calibration", "/dev/zero"][..],
+        &[
+            "calibrate",
+            "--fast",
+            "--yes",
+            "--out",
+            out_json,
+            "--start",
+            "/dev/zero",
+        ],
+        &["magpen", "--no-ipc", "--path", zero_csv],
+    ] {
+        let out = haptics().args(args).output().unwrap();
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {}", stderr(&out));
+        assert!(
+            stderr(&out).contains("not a regular file"),
+            "{args:?}: {}",
+            stderr(&out)
+        );
+    }
+}
+
+#[test]
 fn a_force_map_whose_angles_are_the_wrong_way_round_is_refused() {
     let out = haptics()
         .args(["omni", "--no-ipc", "--theta1", "60", "--theta2", "10"])

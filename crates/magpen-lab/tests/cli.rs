@@ -156,3 +156,61 @@ fn too_few_participants_is_a_usage_error() {
     assert_eq!(out.status.code(), Some(2));
     assert!(!std::path::Path::new("/tmp/never-made-by-this-test").exists());
 }
+
+/// No output flag of `magpen-eval` ever writes its `--path` input (path, symlink, hard link;
+/// with `--force` too).
+#[test]
+fn no_output_flag_ever_writes_the_reference() {
+    use cli_support::testing::{Input, SameFileCase, check_same_file_refused};
+    let dir = tempfile::tempdir().unwrap();
+    let bin = std::path::Path::new(env!("CARGO_BIN_EXE_magpen-eval"));
+    let case = SameFileCase {
+        bin,
+        base: &["--controller", "none"],
+        inputs: &[Input::flag("--path")],
+        outputs: &["--json", "--plot", "--trace"],
+    };
+    assert_eq!(check_same_file_refused(&case, dir.path()), 18);
+}
+
+#[test]
+fn existing_outputs_are_kept_without_force() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("out.json");
+    std::fs::write(&json, "an earlier run").unwrap();
+    let run = |force: bool| {
+        let mut c = eval();
+        c.args(["--shape", "line", "--controller", "none", "--json"])
+            .arg(&json);
+        if force {
+            c.arg("--force");
+        }
+        c.output().unwrap()
+    };
+    let out = run(false);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("exists; pass --force"));
+    assert_eq!(std::fs::read_to_string(&json).unwrap(), "an earlier run");
+    assert!(run(true).status.success());
+    assert!(
+        std::fs::read_to_string(&json)
+            .unwrap()
+            .contains("pen_path_mm")
+    );
+}
+
+#[test]
+fn an_experiments_directory_with_results_is_kept_without_force() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("matrix.md"), "an earlier run").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_magpen-experiments"))
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("exists; pass --force"));
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("matrix.md")).unwrap(),
+        "an earlier run"
+    );
+}
