@@ -16,9 +16,16 @@
 //! * **POSES.csv**: `t,px,py,pz,ux,uy,uz,chi2,status` (m, unit axis, χ²/dof, `tracking` |
 //!   `acquired` | `coasting` | `lost`); a lost frame leaves the pose fields empty, a coasting
 //!   frame carries the Kalman prediction.
+//!
+//! Inputs are read in bounded memory whatever is named: [`open_regular`] refuses what is not
+//! a regular file (`/dev/zero`, a FIFO, a directory) before reading it, [`read_text`] reads
+//! DEVICE.json up to [`MAX_DEVICE_FILE_LEN`], and [`FramesReader`] keeps at most
+//! [`MAX_LINE_LEN`] bytes of a FRAMES.csv line (a longer one is a malformed row).
 
 use std::fmt;
-use std::io::BufRead;
+use std::fs::File;
+use std::io::{BufRead, Read};
+use std::path::Path;
 
 use nalgebra::{Matrix3, Vector3};
 use serde::Deserialize;
@@ -61,6 +68,174 @@ impl fmt::Display for FileError {
 }
 
 impl std::error::Error for FileError {}
+
+/// The largest DEVICE.json [`read_text`] is given by the `omni-track` command line (and the
+/// host's `--calibration`): 16 MiB. A device of [`MAX_SENSORS`] sensors is a few kB; a larger
+/// file is not a device description, and is refused rather than read into memory.
+pub const MAX_DEVICE_FILE_LEN: u64 = 16 << 20;
+
+/// The longest FRAMES.csv line [`FramesReader`] accepts (bytes, newline excluded): 64 KiB. A
+/// row of [`MAX_SENSORS`] sensors with coil currents is 52 numbers, under 2 kB written with
+/// full precision; a longer line (a file without newlines, `/dev/zero`-like content) is a
+/// malformed row quoting its first bytes, read through without being kept.
+pub const MAX_LINE_LEN: usize = 64 << 10;
+
+/// At most this many characters of a bad field or line are quoted in an error.
+const EXCERPT_CHARS: usize = 40;
+
+/// Why an input file cannot be read.
+#[derive(Debug)]
+pub enum InputError {
+    /// Not a regular file: a character device (`/dev/zero`), a FIFO, a directory, a socket.
+    /// Refused before reading: such a file may never end, or never answer.
+    NotAFile {
+        /// What it is instead (`a character device`, `a FIFO`, …).
+        kind: &'static str,
+    },
+    /// Larger than the limit for its kind of file.
+    TooLarge {
+        /// Its size (bytes).
+        size: u64,
+        /// The limit (bytes).
+        limit: u64,
+    },
+    /// The system refused (no such file, permission, not UTF-8 text, …).
+    Io(std::io::Error),
+}
+
+impl fmt::Display for InputError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::NotAFile { kind } => {
+                write!(f, "not a regular file ({kind}); name a file to read")
+            }
+            Self::TooLarge { size, limit } => {
+                write!(f, "{size} bytes, more than the {limit} accepted")
+            }
+            Self::Io(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for InputError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            Self::Io(e) => Some(e),
+            _ => None,
+        }
+    }
+}
+
+/// What a file that is not a regular file is, for messages.
+fn file_kind(kind: std::fs::FileType) -> &'static str {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if kind.is_char_device() {
+            return "a character device";
+        }
+        if kind.is_block_device() {
+            return "a block device";
+        }
+        if kind.is_fifo() {
+            return "a FIFO";
+        }
+        if kind.is_socket() {
+            return "a socket";
+        }
+    }
+    if kind.is_dir() {
+        "a directory"
+    } else {
+        "not a file"
+    }
+}
+
+/// Opens `path` for reading if it is a regular file (following symbolic links); anything
+/// else is [`InputError::NotAFile`], found before opening it (opening a FIFO would wait for a
+/// writer) and checked again on the opened file.
+pub fn open_regular(path: &Path) -> Result<File, InputError> {
+    let kind = std::fs::metadata(path).map_err(InputError::Io)?.file_type();
+    if !kind.is_file() {
+        return Err(InputError::NotAFile {
+            kind: file_kind(kind),
+        });
+    }
+    let file = File::open(path).map_err(InputError::Io)?;
+    let kind = file.metadata().map_err(InputError::Io)?.file_type();
+    if !kind.is_file() {
+        return Err(InputError::NotAFile {
+            kind: file_kind(kind),
+        });
+    }
+    Ok(file)
+}
+
+/// The text of the regular file `path`, if it holds at most `limit` bytes (of UTF-8): never
+/// more than `limit` bytes are read, whatever the file claims or does.
+pub fn read_text(path: &Path, limit: u64) -> Result<String, InputError> {
+    let file = open_regular(path)?;
+    let size = file.metadata().map_err(InputError::Io)?.len();
+    if size > limit {
+        return Err(InputError::TooLarge { size, limit });
+    }
+    let mut text = String::new();
+    // One byte more than the limit tells a file that grew since its size was read.
+    file.take(limit.saturating_add(1))
+        .read_to_string(&mut text)
+        .map_err(InputError::Io)?;
+    let read = text.len() as u64;
+    if read > limit {
+        return Err(InputError::TooLarge { size: read, limit });
+    }
+    Ok(text)
+}
+
+/// At most [`EXCERPT_CHARS`] characters of `text`, `…` marking a cut, control characters
+/// escaped.
+fn excerpt(text: &str) -> String {
+    let mut out: String = text
+        .chars()
+        .take(EXCERPT_CHARS)
+        .flat_map(char::escape_default)
+        .collect();
+    if text.chars().nth(EXCERPT_CHARS).is_some() {
+        out.push('…');
+    }
+    out
+}
+
+/// Reads one line into `buf` (without its `\n`), keeping at most `limit` bytes of it and
+/// reading past the rest. The line's full length, or `None` at the end of the input.
+fn read_bounded_line<R: BufRead>(
+    reader: &mut R,
+    buf: &mut Vec<u8>,
+    limit: usize,
+) -> std::io::Result<Option<usize>> {
+    buf.clear();
+    let (mut len, mut any) = (0usize, false);
+    loop {
+        let available = match reader.fill_buf() {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => return Err(e),
+        };
+        if available.is_empty() {
+            return Ok(any.then_some(len));
+        }
+        any = true;
+        let newline = available.iter().position(|&b| b == b'\n');
+        let part = &available[..newline.unwrap_or(available.len())];
+        let room = limit.saturating_sub(buf.len());
+        buf.extend_from_slice(&part[..part.len().min(room)]);
+        len = len.saturating_add(part.len());
+        let used = newline.map_or(available.len(), |i| i + 1);
+        reader.consume(used);
+        if newline.is_some() {
+            return Ok(Some(len));
+        }
+    }
+}
 
 #[derive(Deserialize)]
 struct SensorFile {
@@ -173,22 +348,29 @@ impl fmt::Display for RowError {
 
 impl core::error::Error for RowError {}
 
-/// Streams FRAMES.csv row by row.
+/// Streams FRAMES.csv row by row, holding one line of at most [`MAX_LINE_LEN`] bytes.
 pub struct FramesReader<R: BufRead> {
     reader: R,
     sensors: usize,
     has_currents: bool,
     line: usize,
-    buf: String,
+    buf: Vec<u8>,
 }
 
 impl<R: BufRead> FramesReader<R> {
     /// Reads and checks the header.
     pub fn new(mut reader: R) -> Result<Self, FileError> {
-        let mut header = String::new();
-        reader
-            .read_line(&mut header)
+        let mut buf = Vec::new();
+        let len = read_bounded_line(&mut reader, &mut buf, MAX_LINE_LEN)
             .map_err(|e| FileError::Io(e.to_string()))?;
+        if len.is_some_and(|l| l > MAX_LINE_LEN) {
+            return Err(FileError::Header(format!(
+                "the first line is longer than {MAX_LINE_LEN} bytes (starts `{}`)",
+                excerpt(&String::from_utf8_lossy(&buf))
+            )));
+        }
+        let header = std::str::from_utf8(&buf)
+            .map_err(|_| FileError::Header("the first line is not UTF-8 text".into()))?;
         let cols: Vec<&str> = header.trim().split(',').map(str::trim).collect();
         if cols.first() != Some(&"t") {
             return Err(FileError::Header("the first column must be `t`".into()));
@@ -218,7 +400,7 @@ impl<R: BufRead> FramesReader<R> {
             sensors,
             has_currents,
             line: 1,
-            buf: String::new(),
+            buf,
         })
     }
 
@@ -236,15 +418,18 @@ impl<R: BufRead> FramesReader<R> {
         let expected = 1 + 3 * self.sensors + if self.has_currents { 3 } else { 0 };
         let mut values = Vec::with_capacity(expected);
         for (col, field) in text.split(',').enumerate() {
-            let v: f64 = field
-                .trim()
-                .parse()
-                .map_err(|_| format!("column {}: `{}` is not a number", col + 1, field.trim()))?;
+            let v: f64 = field.trim().parse().map_err(|_| {
+                format!(
+                    "column {}: `{}` is not a number",
+                    col + 1,
+                    excerpt(field.trim())
+                )
+            })?;
             if !v.is_finite() {
                 return Err(format!(
                     "column {}: `{}` is not finite",
                     col + 1,
-                    field.trim()
+                    excerpt(field.trim())
                 ));
             }
             values.push(v);
@@ -278,24 +463,32 @@ impl<R: BufRead> Iterator for FramesReader<R> {
 
     fn next(&mut self) -> Option<Self::Item> {
         loop {
-            self.buf.clear();
             self.line += 1;
-            match self.reader.read_line(&mut self.buf) {
-                Ok(0) => return None,
-                Ok(_) => {}
-                Err(e) => {
-                    return Some(Err(RowError {
-                        line: self.line,
-                        message: e.to_string(),
-                    }));
-                }
+            let error = |message| {
+                Some(Err(RowError {
+                    line: self.line,
+                    message,
+                }))
+            };
+            let len = match read_bounded_line(&mut self.reader, &mut self.buf, MAX_LINE_LEN) {
+                Ok(None) => return None,
+                Ok(Some(len)) => len,
+                Err(e) => return error(e.to_string()),
+            };
+            if len > MAX_LINE_LEN {
+                return error(format!(
+                    "{len} bytes, longer than the {MAX_LINE_LEN} a row may have (starts `{}`)",
+                    excerpt(&String::from_utf8_lossy(&self.buf))
+                ));
             }
-            let text = self.buf.trim();
+            let Ok(text) = std::str::from_utf8(&self.buf) else {
+                return error("not UTF-8 text".into());
+            };
+            let text = text.trim();
             if text.is_empty() {
                 continue;
             }
-            let text = text.to_owned();
-            return Some(self.parse(&text).map_err(|message| RowError {
+            return Some(self.parse(text).map_err(|message| RowError {
                 line: self.line,
                 message,
             }));
@@ -417,4 +610,115 @@ pub fn device_to_json(device: &Device<f64>) -> String {
         .map(|(name, value)| format!("  \"{name}\": {value}"))
         .collect();
     format!("{{\n{}\n}}\n", body.join(",\n"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header(sensors: usize) -> String {
+        let mut h = String::from("t");
+        for i in 0..sensors {
+            h.push_str(&format!(",b{i}x,b{i}y,b{i}z"));
+        }
+        h + "\n"
+    }
+
+    #[test]
+    fn a_line_longer_than_the_limit_is_a_malformed_row_and_is_not_kept() {
+        // 8 MiB of digits without a newline, then a good row: the long one is reported with
+        // a short excerpt, the reader keeps at most MAX_LINE_LEN of it, the next row reads.
+        let long = std::io::repeat(b'7').take(8 << 20);
+        let input = std::io::Cursor::new(header(1))
+            .chain(long)
+            .chain(std::io::Cursor::new("\n0.5,1,2,3\n"));
+        let mut reader = FramesReader::new(std::io::BufReader::new(input)).unwrap();
+        let bad = reader.next().unwrap().unwrap_err();
+        assert_eq!(bad.line, 2);
+        assert!(
+            bad.message.starts_with(&format!(
+                "{} bytes, longer than the {MAX_LINE_LEN} a row may have (starts `7777",
+                8 << 20
+            )),
+            "{bad}"
+        );
+        assert!(bad.message.len() < 200, "{bad}");
+        assert!(reader.buf.capacity() <= 2 * MAX_LINE_LEN);
+        let good = reader.next().unwrap().unwrap();
+        assert_eq!((good.line, good.t), (3, 0.5));
+        assert!(reader.next().is_none());
+    }
+
+    #[test]
+    fn a_header_longer_than_the_limit_is_refused_and_a_long_field_is_quoted_short() {
+        let input = std::io::repeat(0).take(1 << 20);
+        let Err(FileError::Header(why)) = FramesReader::new(std::io::BufReader::new(input)) else {
+            panic!("a 1 MiB header accepted");
+        };
+        assert!(why.contains("longer than 65536 bytes"), "{why}");
+        assert!(why.contains(r"\u{0}"), "{why}");
+        assert!(why.len() < 400, "{why}");
+        let row = format!("{}0.1,{},2,3\n", header(1), "x".repeat(1000));
+        let mut reader = FramesReader::new(row.as_bytes()).unwrap();
+        let bad = reader.next().unwrap().unwrap_err();
+        assert!(bad.message.starts_with("column 2: `xxxx"), "{bad}");
+        assert!(bad.message.len() < 100, "{bad}");
+    }
+
+    #[test]
+    fn lines_without_a_final_newline_and_with_crlf_still_read() {
+        let text = format!("{}0.1,1,2,3\r\n0.2,4,5,6", header(1).replace('\n', "\r\n"));
+        let rows: Vec<_> = FramesReader::new(text.as_bytes())
+            .unwrap()
+            .map(|r| r.unwrap().t)
+            .collect();
+        assert_eq!(rows, [0.1, 0.2]);
+    }
+
+    #[test]
+    fn only_regular_files_are_opened_and_text_is_read_up_to_its_limit() {
+        for (path, kind) in [
+            ("/dev/zero", "a character device"),
+            ("/dev/urandom", "a character device"),
+            ("/", "a directory"),
+        ] {
+            match open_regular(Path::new(path)) {
+                Err(InputError::NotAFile { kind: k }) => assert_eq!(k, kind, "{path}"),
+                other => panic!("{path}: {other:?}"),
+            }
+        }
+        let dir = std::env::temp_dir().join(format!("omni-track-io-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let fifo = dir.join("fifo");
+        let _ = std::fs::remove_file(&fifo);
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+        if made.is_ok_and(|s| s.success()) {
+            // Refused without opening it (which would wait for a writer).
+            let e = read_text(&fifo, 10).unwrap_err();
+            assert_eq!(
+                e.to_string(),
+                "not a regular file (a FIFO); name a file to read"
+            );
+        }
+        let file = dir.join("small.json");
+        std::fs::write(&file, "0123456789A").unwrap();
+        assert_eq!(read_text(&file, 11).unwrap(), "0123456789A");
+        let e = read_text(&file, 10).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                InputError::TooLarge {
+                    size: 11,
+                    limit: 10
+                }
+            ),
+            "{e:?}"
+        );
+        assert_eq!(e.to_string(), "11 bytes, more than the 10 accepted");
+        assert!(matches!(
+            read_text(&dir.join("missing"), 10),
+            Err(InputError::Io(e)) if e.kind() == std::io::ErrorKind::NotFound
+        ));
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

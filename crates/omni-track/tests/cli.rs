@@ -331,3 +331,101 @@ fn help_is_on_stdout_and_usage_errors_exit_2() {
         assert!(!out.stderr.is_empty(), "{args:?}");
     }
 }
+
+/// Inputs that are not regular files (they may never end, or never answer) are refused
+/// before reading, naming the flag and the file.
+#[test]
+fn inputs_that_are_not_regular_files_are_refused() {
+    let dir = scratch("special");
+    let (d, f) = (dir.join("device.json"), dir.join("frames.csv"));
+    std::fs::write(&d, device_json(false)).unwrap();
+    std::fs::write(&f, frames_csv(3, false, None).0).unwrap();
+    let fifo = dir.join("fifo");
+    let _ = std::fs::remove_file(&fifo);
+    let fifo_made = Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .is_ok_and(|s| s.success());
+    let mut cases = vec![
+        ("--frames", PathBuf::from("/dev/zero"), "a character device"),
+        (
+            "--device",
+            PathBuf::from("/dev/urandom"),
+            "a character device",
+        ),
+        ("--frames", dir.clone(), "a directory"),
+    ];
+    if fifo_made {
+        cases.push(("--frames", fifo.clone(), "a FIFO"));
+        cases.push(("--device", fifo.clone(), "a FIFO"));
+    }
+    for (flag, bad, kind) in cases {
+        let (device, frames) = if flag == "--device" {
+            (bad.clone(), f.clone())
+        } else {
+            (d.clone(), bad.clone())
+        };
+        let started = std::time::Instant::now();
+        let out = Command::new(env!("CARGO_BIN_EXE_omni-track"))
+            .args(["retrack", "--device"])
+            .arg(&device)
+            .arg("--frames")
+            .arg(&frames)
+            .arg("--out")
+            .arg(dir.join("poses.csv"))
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(1), "{flag} {}", bad.display());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        let expected = format!("{flag} {}: not a regular file ({kind})", bad.display());
+        assert!(
+            stderr.contains(&expected),
+            "expected `{expected}` in: {stderr}"
+        );
+        assert!(started.elapsed().as_secs_f64() < 5.0);
+    }
+}
+
+/// A line far longer than a row can be (here 4 MiB without a newline) is one malformed row,
+/// quoted short; the rows after it are tracked.
+#[test]
+fn an_overlong_line_is_a_malformed_row_quoted_short() {
+    let dir = scratch("long-line");
+    let (csv, _) = frames_csv(20, false, None);
+    let mut lines: Vec<String> = csv.lines().map(String::from).collect();
+    lines[3] = "1".repeat(4 << 20);
+    let (out, poses) = run(&dir, &device_json(false), &(lines.join("\n") + "\n"));
+    assert!(out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let report = stderr
+        .lines()
+        .find(|l| l.contains("line 4:"))
+        .unwrap_or_else(|| panic!("no line 4 in: {stderr}"));
+    assert!(
+        report.contains("4194304 bytes, longer than the 65536 a row may have (starts `1111"),
+        "{report}"
+    );
+    assert!(report.len() < 300, "{report}");
+    assert!(stderr.contains("1 malformed rows skipped"), "{stderr}");
+    assert_eq!(parse_poses(&poses).len(), 19);
+}
+
+/// DEVICE.json is read up to 16 MiB: a larger file is refused without reading it whole.
+#[test]
+fn a_device_file_larger_than_the_limit_is_refused() {
+    let dir = scratch("big-device");
+    let big = format!(
+        "{}{}",
+        device_json(false),
+        " ".repeat(omni_track::io::MAX_DEVICE_FILE_LEN as usize)
+    );
+    let (out, _) = run(&dir, &big, &frames_csv(3, false, None).0);
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("device.json: ")
+            && stderr.contains("bytes, more than the 16777216 accepted"),
+        "{stderr}"
+    );
+    assert!(stderr.starts_with("omni-track: --device "), "{stderr}");
+}

@@ -5,7 +5,9 @@
 //!                    [--filtered] [--summary SUMMARY.json]
 //! ```
 //!
-//! Malformed rows are reported on stderr with their line number and skipped. Exit codes (the
+//! Malformed rows are reported on stderr with their line number and skipped (a line longer
+//! than [`omni_track::io::MAX_LINE_LEN`] is one, read through without being kept); the inputs
+//! must be regular files, DEVICE.json at most [`MAX_DEVICE_FILE_LEN`]. Exit codes (the
 //! workspace's): 0 done (possibly with skipped rows), 1 a file could not be read, parsed or
 //! written ([`Error`]), 2 bad command line (clap's usage error).
 
@@ -16,7 +18,10 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::{Args, Parser, Subcommand};
-use omni_track::io::{FileError, FramesReader, POSES_HEADER, parse_device, pose_line};
+use omni_track::io::{
+    FileError, FramesReader, InputError, MAX_DEVICE_FILE_LEN, POSES_HEADER, open_regular,
+    parse_device, pose_line, read_text,
+};
 use omni_track::{Status, Tracker, TrackerConfig};
 
 #[derive(Debug, Parser)]
@@ -92,6 +97,17 @@ enum Error {
         /// What is wrong with it.
         source: FileError,
     },
+    /// An input named by a flag is not a regular file, or is too large to be what the flag
+    /// takes (DEVICE.json: [`MAX_DEVICE_FILE_LEN`]). Refused before reading it.
+    #[error("{flag} {}: {source}", path.display())]
+    Input {
+        /// The flag (`--device`, `--frames`).
+        flag: &'static str,
+        /// The file.
+        path: PathBuf,
+        /// Why not.
+        source: InputError,
+    },
 }
 
 impl Error {
@@ -115,6 +131,19 @@ impl Error {
             source,
         }
     }
+
+    /// A file that cannot be read as the input `flag` names: the system's refusal as
+    /// [`Error::Read`], the rest (not a regular file, too large) as [`Error::Input`].
+    fn input<'a>(flag: &'static str, path: &'a Path) -> impl FnOnce(InputError) -> Self + 'a {
+        move |source| match source {
+            InputError::Io(source) => Self::read(path)(source),
+            source => Self::Input {
+                flag,
+                path: path.to_path_buf(),
+                source,
+            },
+        }
+    }
 }
 
 fn main() -> ExitCode {
@@ -134,9 +163,10 @@ fn main() -> ExitCode {
 }
 
 fn retrack(args: &RetrackArgs) -> Result<(), Error> {
-    let text = std::fs::read_to_string(&args.device).map_err(Error::read(&args.device))?;
+    let text = read_text(&args.device, MAX_DEVICE_FILE_LEN)
+        .map_err(Error::input("--device", &args.device))?;
     let device = parse_device(&text).map_err(Error::malformed(&args.device))?;
-    let input = File::open(&args.frames).map_err(Error::read(&args.frames))?;
+    let input = open_regular(&args.frames).map_err(Error::input("--frames", &args.frames))?;
     let reader =
         FramesReader::new(BufReader::new(input)).map_err(Error::malformed(&args.frames))?;
     if reader.sensors() != device.len() {
