@@ -884,8 +884,8 @@ pub fn run_cli(args: &CalibrateArgs, stop: &AtomicBool) -> Result<serde_json::Va
     }
     let start = match &args.start {
         Some(path) => {
-            let text =
-                std::fs::read_to_string(path).map_err(|e| FileError::new("--start", path, e))?;
+            let text = omni_track::io::read_text(path, omni_track::io::MAX_DEVICE_FILE_LEN)
+                .map_err(|e| FileError::new("--start", path, e))?;
             omni_track::io::parse_device(&text)
                 .map_err(|e| FileError::new("--start", path, e.to_string()))?
         }

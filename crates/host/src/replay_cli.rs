@@ -21,7 +21,7 @@ use crate::omni::OmniOptions;
 use crate::omni::live::{
     AppSettings, Board, DEFAULT_CURRENT_LIMIT, DEFAULT_MAX_FORCE, DEFAULT_SLEW, Live, run_live,
 };
-use crate::replay::{Pace, ReplayError, read_magpen_pen};
+use crate::replay::{Pace, ReplayError, Track, read_magpen_pen};
 
 /// `haptics replay` flags.
 #[derive(Args, Debug, Clone)]
@@ -124,16 +124,21 @@ pub fn run_cli(args: &ReplayArgs, stop: &AtomicBool) -> Outcome {
             if let Some(note) = pen.partial_note(&args.file.display().to_string(), "pen samples") {
                 eprintln!("haptics: {note}");
             }
-            replay_magpen(args, pen.messages, stop)
+            replay_magpen(args, &pen, stop)
         }
         Err(ReplayError::Empty { .. }) => match args.omni() {
             Ok(live) => run_live(&live, stop),
             Err(e) => Outcome::failed(e),
         },
-        Err(source) => Outcome::failed(HapticsError::Replay {
-            what: args.file.display().to_string(),
-            source,
-        }),
+        Err(source) => Outcome::failed(replay_error(args, source)),
+    }
+}
+
+/// `replay FILE: why`.
+fn replay_error(args: &ReplayArgs, source: ReplayError) -> HapticsError {
+    HapticsError::Replay {
+        what: format!("replay {}", args.file.display()),
+        source,
     }
 }
 
@@ -141,16 +146,20 @@ pub fn run_cli(args: &ReplayArgs, stop: &AtomicBool) -> Outcome {
 /// the loop on the virtual MagPen, re-running the guidance (`--controller`) and publishing
 /// every stage on the IPC topics, so that controllers can be compared on the same strokes.
 /// The virtual stage moves; the recorded pen does not feel it.
-fn replay_magpen(args: &ReplayArgs, pen: Vec<(u64, [f64; 2])>, stop: &AtomicBool) -> Outcome {
+fn replay_magpen(args: &ReplayArgs, pen: &Track<(u64, [f64; 2])>, stop: &AtomicBool) -> Outcome {
     let options = match args.magpen() {
         Ok(o) => o,
         Err(e) => return Outcome::failed(e),
+    };
+    let samples = match pen.messages() {
+        Ok(s) => s,
+        Err(e) => return Outcome::failed(replay_error(args, e)),
     };
     let board = match magpen_lab::eval::virtual_board() {
         Ok(b) => StageSession::new(SimLink::new(b)),
         Err(e) => return Outcome::failed(HapticsError::VirtualMagPen(e)),
     };
-    let mut recorded = RecordedPen::new(pen);
+    let mut recorded = RecordedPen::new(Box::new(samples));
     let mut status = |line: &str| eprintln!("{line}");
     outcome(crate::magpen::run(
         board,

@@ -85,6 +85,24 @@ fn a_replayed_recording_gives_the_same_poses() {
     // Nothing lost: one frame and one track message per frame.
     assert_eq!(seen["/omni/frame"].1, recorded_frames);
     assert_eq!(seen["/omni/track"].1, recorded_frames);
+    // The replay's reader, streaming the file, gives the frames the whole-file reader does.
+    let whole: Vec<serde_json::Value> = mcap::read::MessageStream::new(&bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .filter(|m| m.channel.topic == "/omni/frame")
+        .map(|m| serde_json::from_slice(&m.data).unwrap())
+        .collect();
+    let track = host::replay::read_omni_frames(&mcap).unwrap();
+    assert_eq!(track.len() as u64, recorded_frames);
+    assert_eq!(track.stopped_early, None);
+    let streamed: Vec<_> = track.messages().unwrap().map(Result::unwrap).collect();
+    assert_eq!(streamed.len(), whole.len());
+    for (f, v) in streamed.iter().zip(&whole) {
+        assert_eq!(u64::from(f.seq), v["seq"].as_u64().unwrap());
+        assert_eq!(f.timestamp_us, v["device_time_us"].as_u64().unwrap());
+        assert_eq!(serde_json::json!(f.field_counts), v["field_counts"]);
+        assert_eq!(u64::from(f.overflow.0), v["overflow"].as_u64().unwrap());
+    }
 
     let out = haptics()
         .arg("omni")
@@ -174,6 +192,62 @@ fn bad_recordings_are_refused_with_a_reason() {
         assert!(err.contains(expect), "{err}");
     }
     std::fs::remove_file(&not_mcap).ok();
+}
+
+/// What is not a regular file never ends (`/dev/zero`, `/dev/urandom`) or may never answer (a
+/// FIFO): refused at once, naming the flag (or the subcommand) and the file, before reading.
+#[test]
+fn inputs_that_are_not_regular_files_are_refused_before_reading() {
+    let fifo = temp("fifo");
+    let _ = std::fs::remove_file(&fifo);
+    let mut files = vec![
+        ("/dev/zero".to_string(), "a character device"),
+        ("/dev/urandom".to_string(), "a character device"),
+        (std::env::temp_dir().display().to_string(), "a directory"),
+    ];
+    if Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .is_ok_and(|s| s.success())
+    {
+        files.push((fifo.display().to_string(), "a FIFO"));
+    }
+    for (file, kind) in &files {
+        let root = format!("test-replay-special-{}", std::process::id());
+        for (args, named) in [
+            (
+                vec![
+                    "omni".to_string(),
+                    "--device".into(),
+                    format!("replay:{file}"),
+                    "--no-ipc".into(),
+                ],
+                format!("--device replay:{file}"),
+            ),
+            (
+                vec![
+                    "replay".to_string(),
+                    file.clone(),
+                    "--ipc-root".into(),
+                    root,
+                ],
+                format!("replay {file}"),
+            ),
+        ] {
+            let started = std::time::Instant::now();
+            let out = haptics()
+                .args(&args)
+                .args(["--status-every", "0"])
+                .output()
+                .unwrap();
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
+            let expected = format!("{named}: not a regular file ({kind})");
+            assert!(err.contains(&expected), "expected `{expected}` in: {err}");
+            assert!(started.elapsed().as_secs_f64() < 10.0, "{args:?}");
+        }
+    }
+    std::fs::remove_file(&fifo).ok();
 }
 
 /// Where the content of the `n`th chunk record starts and how long it is (MCAP: 8 magic
@@ -290,12 +364,8 @@ fn a_magpen_recording_replays_its_pen_through_the_guidance() {
         String::from_utf8_lossy(&out.stderr)
     );
     let live: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let recorded = host::replay::read_magpen_pen(&mcap).unwrap().messages;
-    assert!(
-        recorded.len() > 2000,
-        "{} pen samples recorded",
-        recorded.len()
-    );
+    let recorded = host::replay::read_magpen_pen(&mcap).unwrap().len();
+    assert!(recorded > 2000, "{recorded} pen samples recorded");
     assert!(live["strokes"].as_u64().unwrap() >= 1, "{live}");
     let started = std::time::Instant::now();
     let out = haptics()
@@ -317,7 +387,7 @@ fn a_magpen_recording_replays_its_pen_through_the_guidance() {
     // Every recorded sample was played, in strokes as recorded, and the replay ended by itself.
     assert_eq!(
         again["pen_samples"].as_u64(),
-        Some(recorded.len() as u64),
+        Some(recorded as u64),
         "{again}"
     );
     // A stroke the live run's `--duration` cut short ends in the replay when its pen does.

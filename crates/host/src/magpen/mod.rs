@@ -93,6 +93,8 @@ pub enum HostError {
     Connect(board::handshake::ConnectError),
     /// The digitizer cannot be opened or read.
     Digitizer(crate::digitizer::DigitizerError),
+    /// The recording replayed (`haptics replay`) cannot be read on.
+    Recording(crate::replay::ReplayError),
     /// The board reported a fault other than a watchdog trip; the loop ended in the safe
     /// state (the figures so far are attached).
     Fault(String, Box<LoopStats>),
@@ -127,6 +129,7 @@ impl fmt::Display for HostError {
             Self::Open(_, e) => write!(f, "--device {e}"),
             Self::Connect(e) => write!(f, "MagPen board: {e}"),
             Self::Digitizer(e) => write!(f, "digitizer: {e}"),
+            Self::Recording(e) => write!(f, "the recording cannot be read on: {e}"),
             Self::Fault(report, _) => write!(
                 f,
                 "the board reported a fault, stopped in the safe state: {report}"

@@ -143,27 +143,54 @@ impl<B> PenSource<B> for TabletPen {
     }
 }
 
+/// Pen samples a [`RecordedPen`] plays: time (ns, the recording's clock) and position, in
+/// order ([`crate::replay::Track::messages`] of [`crate::replay::read_magpen_pen`]).
+pub type PenSamples = Box<dyn Iterator<Item = Result<(u64, [f64; 2]), crate::replay::ReplayError>>>;
+
 /// A recording's pen (`haptics magpen --record`, the `/magpen/pen` samples) played back at
 /// its recorded pace, for re-running control on what a person drew (`haptics replay`).
 /// Playback starts when the magnet is first parked; the recorded pauses between strokes are
 /// kept (a gap of [`super::PEN_UP_ENDS_STROKE`] or more ends a stroke, as it did live). The
 /// board does not move this pen: it replays what the hand did under the recorded guidance.
+/// The samples are read as they come due, one ahead.
 pub struct RecordedPen {
-    /// Times (ns, the recording's clock) and positions.
-    samples: Vec<(u64, [f64; 2])>,
-    next: usize,
+    samples: PenSamples,
+    /// The next sample, read ahead of its time.
+    next: Option<(u64, [f64; 2])>,
+    /// `samples` gave its last (or failed).
+    exhausted: bool,
+    /// Time of the first sample (ns): playback's origin.
+    t0: Option<u64>,
     /// When playback started.
     started: Option<std::time::Instant>,
 }
 
 impl RecordedPen {
-    /// Plays `samples` (time-ordered; an empty recording plays nothing and is finished).
-    pub fn new(samples: Vec<(u64, [f64; 2])>) -> Self {
+    /// Plays `samples` (time-ordered; an empty recording plays nothing and is finished once
+    /// polled).
+    pub fn new(samples: PenSamples) -> Self {
         Self {
             samples,
-            next: 0,
+            next: None,
+            exhausted: false,
+            t0: None,
             started: None,
         }
+    }
+
+    /// The next sample, read from the recording if it is not yet.
+    fn peek(&mut self) -> Result<Option<(u64, [f64; 2])>, HostError> {
+        if self.next.is_none() && !self.exhausted {
+            match self.samples.next() {
+                Some(Ok(sample)) => self.next = Some(sample),
+                Some(Err(e)) => {
+                    self.exhausted = true;
+                    return Err(HostError::Recording(e));
+                }
+                None => self.exhausted = true,
+            }
+        }
+        Ok(self.next)
     }
 
     fn elapsed_us(&self) -> u64 {
@@ -175,11 +202,12 @@ impl RecordedPen {
 
 impl<B> PenSource<B> for RecordedPen {
     fn poll(&mut self, _board: &mut B, out: &mut Vec<PenReading>) -> Result<(), HostError> {
-        let (Some(_), Some(&(t0, _))) = (self.started, self.samples.first()) else {
+        if self.started.is_none() {
             return Ok(());
-        };
+        }
         let now = self.elapsed_us();
-        while let Some(&(t, p)) = self.samples.get(self.next) {
+        while let Some((t, p)) = self.peek()? {
+            let t0 = *self.t0.get_or_insert(t);
             let at = t.saturating_sub(t0) / 1_000;
             if at > now {
                 break;
@@ -189,7 +217,7 @@ impl<B> PenSource<B> for RecordedPen {
                 position_m: p,
                 contact: true,
             });
-            self.next += 1;
+            self.next = None;
         }
         Ok(())
     }
@@ -204,6 +232,6 @@ impl<B> PenSource<B> for RecordedPen {
     }
 
     fn finished(&self) -> bool {
-        self.next >= self.samples.len()
+        self.exhausted && self.next.is_none()
     }
 }

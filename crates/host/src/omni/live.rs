@@ -255,8 +255,8 @@ fn open_bus(root: &str) -> Result<Topics, HapticsError> {
 }
 
 fn load_model(path: &Path) -> Result<omni_track::Device<f64>, FileError> {
-    let text =
-        std::fs::read_to_string(path).map_err(|e| FileError::new("--calibration", path, e))?;
+    let text = omni_track::io::read_text(path, omni_track::io::MAX_DEVICE_FILE_LEN)
+        .map_err(|e| FileError::new("--calibration", path, e))?;
     omni_track::io::parse_device(&text)
         .map_err(|e| FileError::new("--calibration", path, e.to_string()))
 }
@@ -293,14 +293,16 @@ where
         }
         Board::Replay { file, pace } => {
             let name = live.board.name();
-            let track = read_omni_frames(file).map_err(|source| HapticsError::Replay {
+            let refused = |source| HapticsError::Replay {
                 what: format!("--device {name}"),
                 source,
-            })?;
+            };
+            let track = read_omni_frames(file).map_err(refused)?;
             if let Some(note) = track.partial_note(&file.display().to_string(), "frames") {
                 eprintln!("haptics: {note}");
             }
-            let mut link = ReplayLink::new(name, track.messages, *pace);
+            let frames = track.messages().map_err(refused)?;
+            let mut link = ReplayLink::new(name, Box::new(frames), *pace);
             let mut hooks = Hooks {
                 sinks,
                 status: Some(status),
