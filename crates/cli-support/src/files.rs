@@ -612,21 +612,27 @@ pub fn write_output(
 /// Opens the input `path`, refusing anything but a regular file (symlinks followed): a
 /// device such as `/dev/zero` would be read forever.
 pub fn open_input(flag: &str, path: &Path) -> Result<File, FileError> {
+    let regular = |meta: &fs::Metadata| {
+        if meta.is_dir() {
+            Err(FileError::IsDirectory {
+                flag: flag.into(),
+                path: path.into(),
+            })
+        } else if meta.is_file() {
+            Ok(())
+        } else {
+            Err(FileError::NotRegular {
+                flag: flag.into(),
+                path: path.into(),
+                kind: kind_of(meta),
+            })
+        }
+    };
+    // Checked before opening (opening a FIFO waits for a writer), and again on the file opened
+    // (the path may have changed in between).
+    regular(&fs::metadata(path).map_err(FileError::io(flag, path, "read"))?)?;
     let file = File::open(path).map_err(FileError::io(flag, path, "read"))?;
-    let meta = file.metadata().map_err(FileError::io(flag, path, "read"))?;
-    if meta.is_dir() {
-        return Err(FileError::IsDirectory {
-            flag: flag.into(),
-            path: path.into(),
-        });
-    }
-    if !meta.is_file() {
-        return Err(FileError::NotRegular {
-            flag: flag.into(),
-            path: path.into(),
-            kind: kind_of(&meta),
-        });
-    }
+    regular(&file.metadata().map_err(FileError::io(flag, path, "read"))?)?;
     Ok(file)
 }
 

@@ -71,21 +71,39 @@ impl files::FileError {
 /// How many characters of an offending input an error message quotes at most.
 pub const EXCERPT_CHARS: usize = 40;
 
-/// `text` as an error message quotes it: whole if it is at most [`EXCERPT_CHARS`] characters,
-/// else its start, an ellipsis and its length, so that a 50 MB malformed number is not echoed
+/// `text` as an error message quotes it: at most [`EXCERPT_CHARS`] characters, control
+/// characters escaped (`\u{0}`, `\n`: nothing from a file reaches a terminal raw), and an
+/// ellipsis with the length where it was cut, so that a 50 MB malformed number is not echoed
 /// in full.
 ///
 /// ```
 /// assert_eq!(cli_support::excerpt("1.5x"), "1.5x");
 /// let long = "9".repeat(1000);
 /// assert_eq!(cli_support::excerpt(&long), format!("{}… (1000 bytes)", "9".repeat(40)));
+/// assert_eq!(cli_support::excerpt("a\0b"), "a\\u{0}b");
 /// ```
 #[must_use]
 pub fn excerpt(text: &str) -> Cow<'_, str> {
-    match text.char_indices().nth(EXCERPT_CHARS) {
-        None => Cow::Borrowed(text),
-        Some((end, _)) => Cow::Owned(format!("{}… ({} bytes)", &text[..end], text.len())),
+    let cut = text.char_indices().nth(EXCERPT_CHARS).map(|(end, _)| end);
+    let head = &text[..cut.unwrap_or(text.len())];
+    if cut.is_none() && !head.chars().any(char::is_control) {
+        return Cow::Borrowed(text);
     }
+    let mut out: String = head
+        .chars()
+        .flat_map(|c| {
+            let escaped: Vec<char> = if c.is_control() {
+                c.escape_default().collect()
+            } else {
+                vec![c]
+            };
+            escaped
+        })
+        .collect();
+    if cut.is_some() {
+        out.push_str(&format!("… ({} bytes)", text.len()));
+    }
+    Cow::Owned(out)
 }
 
 #[cfg(test)]

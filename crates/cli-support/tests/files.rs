@@ -197,6 +197,16 @@ fn inputs_must_be_regular_files_within_their_limit() {
         open_input("--frames", dir.path()),
         Err(FileError::IsDirectory { .. })
     ));
+    // A FIFO is refused without being opened (which would wait for a writer).
+    let fifo = dir.path().join("fifo");
+    if std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .is_ok_and(|s| s.success())
+    {
+        let e = read_input("--device", &fifo, 10).unwrap_err();
+        assert!(e.to_string().contains("a FIFO"), "{e}");
+    }
     let file = dir.path().join("device.json");
     fs::write(&file, vec![b' '; 1000]).unwrap();
     assert_eq!(read_input("--device", &file, 1000).unwrap().len(), 1000);

@@ -860,7 +860,7 @@ pub fn run_cli(args: &CalibrateArgs, stop: &AtomicBool) -> Result<serde_json::Va
             let text = cli_support::files::read_input_to_string(
                 "--start",
                 path,
-                omni::live::MAX_CALIBRATION_BYTES,
+                omni_track::io::MAX_DEVICE_FILE_LEN,
             )?;
             omni_track::io::parse_device(&text)
                 .map_err(|e| FileError::new("--start", path, e.to_string()))?

@@ -16,6 +16,11 @@
 //! * **POSES.csv**: `t,px,py,pz,ux,uy,uz,chi2,status` (m, unit axis, χ²/dof, `tracking` |
 //!   `acquired` | `coasting` | `lost`); a lost frame leaves the pose fields empty, a coasting
 //!   frame carries the Kalman prediction.
+//!
+//! Inputs are read in bounded memory whatever is named: the command line opens them with
+//! `cli_support::files` (regular files only, refused before reading: `/dev/zero`, a FIFO, a
+//! directory), reads DEVICE.json up to [`MAX_DEVICE_FILE_LEN`], and [`FramesReader`] keeps at
+//! most [`MAX_LINE_LEN`] bytes of a FRAMES.csv line (a longer one is a malformed row).
 
 use std::fmt;
 use std::io::BufRead;
@@ -61,6 +66,49 @@ impl fmt::Display for FileError {
 }
 
 impl std::error::Error for FileError {}
+
+/// The largest DEVICE.json read by the `omni-track` command line (and the
+/// host's `--calibration`): 16 MiB. A device of [`MAX_SENSORS`] sensors is a few kB; a larger
+/// file is not a device description, and is refused rather than read into memory.
+pub const MAX_DEVICE_FILE_LEN: u64 = 16 << 20;
+
+/// The longest FRAMES.csv line [`FramesReader`] accepts (bytes, newline excluded): 64 KiB. A
+/// row of [`MAX_SENSORS`] sensors with coil currents is 52 numbers, under 2 kB written with
+/// full precision; a longer line (a file without newlines, `/dev/zero`-like content) is a
+/// malformed row quoting its first bytes, read through without being kept.
+pub const MAX_LINE_LEN: usize = 64 << 10;
+
+/// Reads one line into `buf` (without its `\n`), keeping at most `limit` bytes of it and
+/// reading past the rest. The line's full length, or `None` at the end of the input.
+fn read_bounded_line<R: BufRead>(
+    reader: &mut R,
+    buf: &mut Vec<u8>,
+    limit: usize,
+) -> std::io::Result<Option<usize>> {
+    buf.clear();
+    let (mut len, mut any) = (0usize, false);
+    loop {
+        let available = match reader.fill_buf() {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => return Err(e),
+        };
+        if available.is_empty() {
+            return Ok(any.then_some(len));
+        }
+        any = true;
+        let newline = available.iter().position(|&b| b == b'\n');
+        let part = &available[..newline.unwrap_or(available.len())];
+        let room = limit.saturating_sub(buf.len());
+        buf.extend_from_slice(&part[..part.len().min(room)]);
+        len = len.saturating_add(part.len());
+        let used = newline.map_or(available.len(), |i| i + 1);
+        reader.consume(used);
+        if newline.is_some() {
+            return Ok(Some(len));
+        }
+    }
+}
 
 #[derive(Deserialize)]
 struct SensorFile {
@@ -173,22 +221,29 @@ impl fmt::Display for RowError {
 
 impl core::error::Error for RowError {}
 
-/// Streams FRAMES.csv row by row.
+/// Streams FRAMES.csv row by row, holding one line of at most [`MAX_LINE_LEN`] bytes.
 pub struct FramesReader<R: BufRead> {
     reader: R,
     sensors: usize,
     has_currents: bool,
     line: usize,
-    buf: String,
+    buf: Vec<u8>,
 }
 
 impl<R: BufRead> FramesReader<R> {
     /// Reads and checks the header.
     pub fn new(mut reader: R) -> Result<Self, FileError> {
-        let mut header = String::new();
-        reader
-            .read_line(&mut header)
+        let mut buf = Vec::new();
+        let len = read_bounded_line(&mut reader, &mut buf, MAX_LINE_LEN)
             .map_err(|e| FileError::Io(e.to_string()))?;
+        if len.is_some_and(|l| l > MAX_LINE_LEN) {
+            return Err(FileError::Header(format!(
+                "the first line is longer than {MAX_LINE_LEN} bytes (starts `{}`)",
+                cli_support::excerpt(&String::from_utf8_lossy(&buf))
+            )));
+        }
+        let header = std::str::from_utf8(&buf)
+            .map_err(|_| FileError::Header("the first line is not UTF-8 text".into()))?;
         let cols: Vec<&str> = header.trim().split(',').map(str::trim).collect();
         if cols.first() != Some(&"t") {
             return Err(FileError::Header("the first column must be `t`".into()));
@@ -218,7 +273,7 @@ impl<R: BufRead> FramesReader<R> {
             sensors,
             has_currents,
             line: 1,
-            buf: String::new(),
+            buf,
         })
     }
 
@@ -236,15 +291,18 @@ impl<R: BufRead> FramesReader<R> {
         let expected = 1 + 3 * self.sensors + if self.has_currents { 3 } else { 0 };
         let mut values = Vec::with_capacity(expected);
         for (col, field) in text.split(',').enumerate() {
-            let v: f64 = field
-                .trim()
-                .parse()
-                .map_err(|_| format!("column {}: `{}` is not a number", col + 1, field.trim()))?;
+            let v: f64 = field.trim().parse().map_err(|_| {
+                format!(
+                    "column {}: `{}` is not a number",
+                    col + 1,
+                    cli_support::excerpt(field.trim())
+                )
+            })?;
             if !v.is_finite() {
                 return Err(format!(
                     "column {}: `{}` is not finite",
                     col + 1,
-                    field.trim()
+                    cli_support::excerpt(field.trim())
                 ));
             }
             values.push(v);
@@ -278,24 +336,32 @@ impl<R: BufRead> Iterator for FramesReader<R> {
 
     fn next(&mut self) -> Option<Self::Item> {
         loop {
-            self.buf.clear();
             self.line += 1;
-            match self.reader.read_line(&mut self.buf) {
-                Ok(0) => return None,
-                Ok(_) => {}
-                Err(e) => {
-                    return Some(Err(RowError {
-                        line: self.line,
-                        message: e.to_string(),
-                    }));
-                }
+            let error = |message| {
+                Some(Err(RowError {
+                    line: self.line,
+                    message,
+                }))
+            };
+            let len = match read_bounded_line(&mut self.reader, &mut self.buf, MAX_LINE_LEN) {
+                Ok(None) => return None,
+                Ok(Some(len)) => len,
+                Err(e) => return error(e.to_string()),
+            };
+            if len > MAX_LINE_LEN {
+                return error(format!(
+                    "{len} bytes, longer than the {MAX_LINE_LEN} a row may have (starts `{}`)",
+                    cli_support::excerpt(&String::from_utf8_lossy(&self.buf))
+                ));
             }
-            let text = self.buf.trim();
+            let Ok(text) = std::str::from_utf8(&self.buf) else {
+                return error("not UTF-8 text".into());
+            };
+            let text = text.trim();
             if text.is_empty() {
                 continue;
             }
-            let text = text.to_owned();
-            return Some(self.parse(&text).map_err(|message| RowError {
+            return Some(self.parse(text).map_err(|message| RowError {
                 line: self.line,
                 message,
             }));
@@ -417,4 +483,69 @@ pub fn device_to_json(device: &Device<f64>) -> String {
         .map(|(name, value)| format!("  \"{name}\": {value}"))
         .collect();
     format!("{{\n{}\n}}\n", body.join(",\n"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Read;
+
+    fn header(sensors: usize) -> String {
+        let mut h = String::from("t");
+        for i in 0..sensors {
+            h.push_str(&format!(",b{i}x,b{i}y,b{i}z"));
+        }
+        h + "\n"
+    }
+
+    #[test]
+    fn a_line_longer_than_the_limit_is_a_malformed_row_and_is_not_kept() {
+        // 8 MiB of digits without a newline, then a good row: the long one is reported with
+        // a short excerpt, the reader keeps at most MAX_LINE_LEN of it, the next row reads.
+        let long = std::io::repeat(b'7').take(8 << 20);
+        let input = std::io::Cursor::new(header(1))
+            .chain(long)
+            .chain(std::io::Cursor::new("\n0.5,1,2,3\n"));
+        let mut reader = FramesReader::new(std::io::BufReader::new(input)).unwrap();
+        let bad = reader.next().unwrap().unwrap_err();
+        assert_eq!(bad.line, 2);
+        assert!(
+            bad.message.starts_with(&format!(
+                "{} bytes, longer than the {MAX_LINE_LEN} a row may have (starts `7777",
+                8 << 20
+            )),
+            "{bad}"
+        );
+        assert!(bad.message.len() < 200, "{bad}");
+        assert!(reader.buf.capacity() <= 2 * MAX_LINE_LEN);
+        let good = reader.next().unwrap().unwrap();
+        assert_eq!((good.line, good.t), (3, 0.5));
+        assert!(reader.next().is_none());
+    }
+
+    #[test]
+    fn a_header_longer_than_the_limit_is_refused_and_a_long_field_is_quoted_short() {
+        let input = std::io::repeat(0).take(1 << 20);
+        let Err(FileError::Header(why)) = FramesReader::new(std::io::BufReader::new(input)) else {
+            panic!("a 1 MiB header accepted");
+        };
+        assert!(why.contains("longer than 65536 bytes"), "{why}");
+        assert!(why.contains(r"\u{0}"), "{why}");
+        assert!(why.len() < 400, "{why}");
+        let row = format!("{}0.1,{},2,3\n", header(1), "x".repeat(1000));
+        let mut reader = FramesReader::new(row.as_bytes()).unwrap();
+        let bad = reader.next().unwrap().unwrap_err();
+        assert!(bad.message.starts_with("column 2: `xxxx"), "{bad}");
+        assert!(bad.message.len() < 100, "{bad}");
+    }
+
+    #[test]
+    fn lines_without_a_final_newline_and_with_crlf_still_read() {
+        let text = format!("{}0.1,1,2,3\r\n0.2,4,5,6", header(1).replace('\n', "\r\n"));
+        let rows: Vec<_> = FramesReader::new(text.as_bytes())
+            .unwrap()
+            .map(|r| r.unwrap().t)
+            .collect();
+        assert_eq!(rows, [0.1, 0.2]);
+    }
 }

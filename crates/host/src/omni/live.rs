@@ -324,12 +324,12 @@ fn open_bus(root: &str, node_name: &str) -> Result<Topics, HapticsError> {
         })
 }
 
-/// The largest DEVICE.json `--calibration` reads (an Omni's is about 20 KB).
-pub const MAX_CALIBRATION_BYTES: u64 = 16 << 20;
-
 fn load_model(path: &Path) -> Result<omni_track::Device<f64>, HapticsError> {
-    let text =
-        cli_support::files::read_input_to_string("--calibration", path, MAX_CALIBRATION_BYTES)?;
+    let text = cli_support::files::read_input_to_string(
+        "--calibration",
+        path,
+        omni_track::io::MAX_DEVICE_FILE_LEN,
+    )?;
     omni_track::io::parse_device(&text)
         .map_err(|e| FileError::new("--calibration", path, e.to_string()).into())
 }
@@ -366,14 +366,16 @@ where
         }
         Board::Replay { file, pace, .. } => {
             let name = live.board.name();
-            let track = read_omni_frames(file).map_err(|source| HapticsError::Replay {
+            let refused = |source| HapticsError::Replay {
                 what: format!("--device {name}"),
                 source,
-            })?;
+            };
+            let track = read_omni_frames(file).map_err(refused)?;
             if let Some(note) = track.partial_note(&file.display().to_string(), "frames") {
                 eprintln!("haptics: {note}");
             }
-            let mut link = ReplayLink::new(name, track.messages, *pace);
+            let frames = track.messages().map_err(refused)?;
+            let mut link = ReplayLink::new(name, Box::new(frames), *pace);
             let mut hooks = Hooks {
                 sinks,
                 status: Some(status),

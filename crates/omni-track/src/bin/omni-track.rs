@@ -5,18 +5,24 @@
 //!                    [--filtered] [--summary SUMMARY.json]
 //! ```
 //!
-//! Malformed rows are reported on stderr with their line number and skipped. Exit codes (the
-//! workspace's): 0 done (possibly with skipped rows), 1 a file could not be read, parsed or
-//! written ([`Error`]), 2 bad command line (clap's usage error).
+//! Malformed rows are reported on stderr with their line number and skipped (a line longer
+//! than [`omni_track::io::MAX_LINE_LEN`] is one, read through without being kept); the inputs
+//! must be regular files, DEVICE.json at most [`MAX_DEVICE_FILE_LEN`]. Outputs follow the
+//! workspace's file rules (README, "Files"): one that is an input is refused, an existing one
+//! needs `--force`, POSES.csv is written as POSES.csv.partial and renamed at the end. Exit
+//! codes (the workspace's): 0 done (possibly with skipped rows), 1 a file could not be read,
+//! parsed or written ([`Error`]), 2 bad command line (clap's, or a refused output).
 
-use std::fs::File;
 use std::io::{BufReader, BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::{Args, Parser, Subcommand};
-use omni_track::io::{FileError, FramesReader, POSES_HEADER, parse_device, pose_line};
+use cli_support::files::{FilePlan, OutputFile, open_input, read_input_to_string, write_output};
+use omni_track::io::{
+    FileError, FramesReader, MAX_DEVICE_FILE_LEN, POSES_HEADER, parse_device, pose_line,
+};
 use omni_track::{Status, Tracker, TrackerConfig};
 
 #[derive(Debug, Parser)]
@@ -54,9 +60,13 @@ struct RetrackArgs {
     /// The recording: a `t,b0x,b0y,b0z,…[,ix,iy,iz]` header, one frame per row (T, A).
     #[arg(long, value_name = "FRAMES.csv")]
     frames: PathBuf,
-    /// Where the poses are written (replaced if it exists).
+    /// Where the poses are written (POSES.csv.partial until the run ends).
     #[arg(long, value_name = "POSES.csv")]
     out: PathBuf,
+    /// Replace existing outputs (without it, an existing --out or --summary is refused; an
+    /// output that is also an input is refused in any case).
+    #[arg(long)]
+    force: bool,
     /// Writes the Kalman-filtered position instead of each frame's solve.
     #[arg(long)]
     filtered: bool,
@@ -68,14 +78,6 @@ struct RetrackArgs {
 /// Why `omni-track` stopped (exit code 1). Each message names the file.
 #[derive(Debug, thiserror::Error)]
 enum Error {
-    /// A file could not be opened or read.
-    #[error("cannot read {}: {source}", path.display())]
-    Read {
-        /// The file.
-        path: PathBuf,
-        /// What the system said.
-        source: std::io::Error,
-    },
     /// A file could not be created or written.
     #[error("cannot write {}: {source}", path.display())]
     Write {
@@ -92,16 +94,14 @@ enum Error {
         /// What is wrong with it.
         source: FileError,
     },
+    /// A file named by a flag refused by the workspace's file rules (exit 2: an output that is
+    /// an input, an existing output without `--force`) or that cannot be used (exit 1: not a
+    /// regular file, too large (DEVICE.json: [`MAX_DEVICE_FILE_LEN`]), not readable).
+    #[error(transparent)]
+    Files(#[from] cli_support::files::FileError),
 }
 
 impl Error {
-    fn read(path: &Path) -> impl FnOnce(std::io::Error) -> Self + '_ {
-        |source| Self::Read {
-            path: path.to_path_buf(),
-            source,
-        }
-    }
-
     fn write(path: &Path) -> impl Fn(std::io::Error) -> Self + '_ {
         |source| Self::Write {
             path: path.to_path_buf(),
@@ -113,6 +113,14 @@ impl Error {
         |source| Self::Malformed {
             path: path.to_path_buf(),
             source,
+        }
+    }
+
+    /// The exit status (the workspace's codes).
+    fn exit_code(&self) -> u8 {
+        match self {
+            Self::Files(e) => e.exit_kind().code(),
+            _ => cli_support::ExitKind::Runtime.code(),
         }
     }
 }
@@ -128,15 +136,22 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("omni-track: {e}");
-            ExitCode::from(1)
+            ExitCode::from(e.exit_code())
         }
     }
 }
 
 fn retrack(args: &RetrackArgs) -> Result<(), Error> {
-    let text = std::fs::read_to_string(&args.device).map_err(Error::read(&args.device))?;
+    // Before anything is read or created: no output may destroy an input or an existing file.
+    FilePlan::new(args.force)
+        .input("--device", args.device.as_path())
+        .input("--frames", args.frames.as_path())
+        .output("--out", args.out.as_path())
+        .output("--summary", args.summary.as_deref())
+        .check()?;
+    let text = read_input_to_string("--device", &args.device, MAX_DEVICE_FILE_LEN)?;
     let device = parse_device(&text).map_err(Error::malformed(&args.device))?;
-    let input = File::open(&args.frames).map_err(Error::read(&args.frames))?;
+    let input = open_input("--frames", &args.frames)?;
     let reader =
         FramesReader::new(BufReader::new(input)).map_err(Error::malformed(&args.frames))?;
     if reader.sensors() != device.len() {
@@ -145,7 +160,8 @@ fn retrack(args: &RetrackArgs) -> Result<(), Error> {
             frames: reader.sensors(),
         }));
     }
-    let output = File::create(&args.out).map_err(Error::write(&args.out))?;
+    // POSES.csv.partial until every row is written, then renamed into place.
+    let output = OutputFile::create("--out", &args.out, args.force)?;
     let mut out = BufWriter::new(output);
     let write_err = Error::write(&args.out);
     writeln!(out, "{POSES_HEADER}").map_err(&write_err)?;
@@ -177,7 +193,9 @@ fn retrack(args: &RetrackArgs) -> Result<(), Error> {
         }] += 1;
         writeln!(out, "{}", pose_line(&est, args.filtered)).map_err(&write_err)?;
     }
-    out.flush().map_err(&write_err)?;
+    out.into_inner()
+        .map_err(|e| write_err(e.into_error()))?
+        .commit()?;
 
     let per_frame_us = if frames > 0 {
         1e6 * solve_seconds / frames as f64
@@ -200,7 +218,7 @@ fn retrack(args: &RetrackArgs) -> Result<(), Error> {
              \"lost\": {}, \"mean_iterations\": {mean_iterations}, \"us_per_frame\": {per_frame_us}}}\n",
             counts[0], counts[1], counts[3], counts[2]
         );
-        std::fs::write(path, json).map_err(Error::write(path))?;
+        write_output("--summary", path, args.force, json.as_bytes())?;
     }
     Ok(())
 }
@@ -256,9 +274,15 @@ mod tests {
 
     #[test]
     fn errors_say_what_went_wrong_and_name_the_file() {
-        let e =
-            Error::read(Path::new("d.json"))(std::io::Error::from(std::io::ErrorKind::NotFound));
-        assert!(e.to_string().starts_with("cannot read d.json: "), "{e}");
+        let e = Error::from(
+            cli_support::files::read_input("--device", Path::new("/no/d.json"), 10).unwrap_err(),
+        );
+        assert!(
+            e.to_string()
+                .starts_with("--device /no/d.json: cannot read: "),
+            "{e}"
+        );
+        assert_eq!(e.exit_code(), 1);
         let e = Error::malformed(Path::new("f.csv"))(FileError::SensorCount {
             device: 8,
             frames: 2,
