@@ -197,6 +197,26 @@ mod tests {
         let lost = HapticsError::from(OmniError::Lost(silent, Box::default()));
         assert_eq!(lost.exit_code(), 3);
         assert!(lost.to_string().contains("went away"), "{lost}");
+        // What became of the coils is what the figures say, not a promise.
+        assert!(
+            lost.to_string().contains("zero currents could not be sent"),
+            "{lost}"
+        );
+        let stats = crate::omni::OmniStats {
+            safe_state_commanded: true,
+            ..Default::default()
+        };
+        let silent = OmniSessionError::Silent {
+            link: "sim".into(),
+            silent_ms: 250,
+        };
+        let commanded = HapticsError::from(OmniError::Lost(silent, Box::new(stats)));
+        assert!(
+            commanded
+                .to_string()
+                .contains("the coils were commanded off"),
+            "{commanded}"
+        );
         let gone = HostError::Lost("gone".into(), Box::default());
         assert_eq!(HapticsError::from(gone).exit_code(), 3);
         assert_eq!(HapticsError::Usage("--duration -1".into()).exit_code(), 2);

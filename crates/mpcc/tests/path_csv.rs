@@ -209,3 +209,23 @@ fn load_dispatches_on_the_extension_and_reports_io_errors() {
     ));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_huge_malformed_field_is_quoted_as_an_excerpt() {
+    // A 1 MB "number" (the was 50 MB): the message stays one short line.
+    let huge = "9".repeat(1 << 20) + "x";
+    for text in [
+        format!("0,0\n{huge},0\n"),
+        format!("0,0\n0,{huge}\n"),
+        format!("0,0\n{huge}\n"),
+    ] {
+        let e = Path::from_csv(&text).unwrap_err().to_string();
+        assert!(
+            e.len() < 200,
+            "{} bytes: {}",
+            e.len(),
+            &e[..200.min(e.len())]
+        );
+        assert!(e.contains("bytes)"), "{e}");
+    }
+}
