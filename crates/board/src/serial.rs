@@ -129,6 +129,18 @@ pub struct UsbIdentity {
     pub product: Option<String>,
 }
 
+impl From<serialport::UsbPortInfo> for UsbIdentity {
+    fn from(u: serialport::UsbPortInfo) -> Self {
+        Self {
+            vid: u.vid,
+            pid: u.pid,
+            serial_number: u.serial_number,
+            manufacturer: u.manufacturer,
+            product: u.product,
+        }
+    }
+}
+
 /// The USB identity of the port at `path` (following symlinks), if it is a USB port.
 pub fn usb_identity(path: &str) -> Option<UsbIdentity> {
     let wanted = std::fs::canonicalize(path).ok()?;
@@ -136,13 +148,7 @@ pub fn usb_identity(path: &str) -> Option<UsbIdentity> {
         SerialPortType::UsbPort(u)
             if std::fs::canonicalize(&p.port_name).ok().as_ref() == Some(&wanted) =>
         {
-            Some(UsbIdentity {
-                vid: u.vid,
-                pid: u.pid,
-                serial_number: u.serial_number,
-                manufacturer: u.manufacturer,
-                product: u.product,
-            })
+            Some(UsbIdentity::from(u))
         }
         _ => None,
     })

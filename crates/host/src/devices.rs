@@ -147,16 +147,7 @@ pub fn list(paths: &[String], timeout: Duration) -> Vec<PortReport> {
             .into_iter()
             .map(|p| {
                 let (t, usb) = match p.port_type {
-                    SerialPortType::UsbPort(u) => (
-                        PortType::Usb,
-                        Some(UsbIdentity {
-                            vid: u.vid,
-                            pid: u.pid,
-                            serial_number: u.serial_number,
-                            manufacturer: u.manufacturer,
-                            product: u.product,
-                        }),
-                    ),
+                    SerialPortType::UsbPort(u) => (PortType::Usb, Some(UsbIdentity::from(u))),
                     SerialPortType::PciPort => (PortType::Pci, None),
                     SerialPortType::BluetoothPort => (PortType::Bluetooth, None),
                     SerialPortType::Unknown => (PortType::Other, None),
