@@ -72,8 +72,6 @@ pub fn resolve_topic<'a>(arg: &'a str, root: &'a str) -> Option<(&'a str, &'stat
 pub enum EchoError {
     /// The topic names none of the ten.
     UnknownTopic(String),
-    /// A bad flag value.
-    BadArgument(String),
     /// The bus failed.
     Ipc(IpcError),
     /// stdout is gone (e.g. a closed pipe).
@@ -88,7 +86,6 @@ impl std::fmt::Display for EchoError {
                 "unknown topic {t:?}; the topics are (below the root, default `{DEFAULT_ROOT}`): {}",
                 TOPICS.join(", ")
             ),
-            Self::BadArgument(a) => write!(f, "{a}"),
             Self::Ipc(e) => write!(f, "{e}"),
             Self::Output(e) => write!(f, "cannot write to stdout: {e}"),
         }

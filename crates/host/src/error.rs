@@ -170,7 +170,7 @@ impl HapticsError {
             },
             Self::Serve(ServeError::Options(_)) => Usage,
             Self::Serve(ServeError::Files(e)) if e.is_usage() => Usage,
-            Self::Echo(EchoError::UnknownTopic(_) | EchoError::BadArgument(_)) => Usage,
+            Self::Echo(EchoError::UnknownTopic(_)) => Usage,
             // The map needs a flag the device cannot stand in for (`--x-range`, `--area`).
             Self::Digitizer(DigitizerError::Map(..)) => Usage,
             _ => Runtime,

@@ -42,6 +42,14 @@ pub enum RecordError {
     Io(#[from] std::io::Error),
 }
 
+/// `"; the data so far is in FILE.partial"` for an output that failed, or nothing (a stream
+/// has no partial file): the end of every write-error message, so the user finds the data.
+pub fn kept_in(partial: Option<&Path>) -> String {
+    partial
+        .map(|p| format!("; the data so far is in {}", p.display()))
+        .unwrap_or_default()
+}
+
 /// What the system said, for an I/O error (mcap's own message names no cause).
 fn mcap_reason(e: &mcap::McapError) -> String {
     match e {

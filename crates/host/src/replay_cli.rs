@@ -59,8 +59,9 @@ pub struct ReplayArgs {
 }
 
 impl ReplayArgs {
-    fn status_every(&self) -> Result<Option<f64>, HapticsError> {
-        Ok((self.status_every > 0.0).then_some(self.status_every))
+    /// Seconds between status lines, `None` for none.
+    fn status_interval(&self) -> Option<f64> {
+        (self.status_every > 0.0).then_some(self.status_every)
     }
 
     /// The Omni run an Omni recording replays: the recording as the board, `--app` on it
@@ -76,7 +77,7 @@ impl ReplayArgs {
                 current_limit: DEFAULT_CURRENT_LIMIT,
                 slew_per_frame: DEFAULT_SLEW,
                 duration: None,
-                status_every: self.status_every()?,
+                status_every: self.status_interval(),
             },
             board: Board::Replay {
                 file: self.file.clone(),
@@ -108,7 +109,7 @@ impl ReplayArgs {
             user: UserProfile::Steady,
             seed: 1,
             duration: None,
-            status_every: self.status_every()?,
+            status_every: self.status_interval(),
             record: None,
             ipc_root: Some(self.ipc_root.clone()),
             force: false,

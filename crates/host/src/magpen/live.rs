@@ -637,8 +637,5 @@ fn record(
 
 /// A recording's error, and where its data so far is.
 fn kept(e: &RecordError, partial: Option<&std::path::Path>) -> String {
-    match partial {
-        Some(p) => format!("{e}; the recording so far is in {}", p.display()),
-        None => e.to_string(),
-    }
+    format!("{e}{}", crate::record::kept_in(partial))
 }

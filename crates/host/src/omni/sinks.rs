@@ -11,7 +11,7 @@ use nalgebra::Vector3;
 use serde_json::json;
 
 use super::{FrameOutcome, OmniStats};
-use crate::record::{POSE_SCHEMA, RecordError, Recorder, pose_in_frame, stamp};
+use crate::record::{POSE_SCHEMA, RecordError, Recorder, kept_in, pose_in_frame, stamp};
 
 /// Receives the loop's results.
 pub trait Sink {
@@ -66,8 +66,8 @@ impl PoseLog {
             .out
             .as_ref()
             .and_then(|o| o.get_ref().partial())
-            .map(|p| format!("; what was written is in {}", p.display()))
-            .unwrap_or_default();
+            .map(std::path::Path::to_path_buf);
+        let partial = kept_in(partial.as_deref());
         let flag = self.out.as_ref().map_or("--poses", |o| o.get_ref().flag());
         self.error
             .get_or_insert_with(|| format!("{flag}: cannot write: {e}{partial}"));
@@ -248,8 +248,8 @@ impl OmniRecorder {
             .file
             .as_ref()
             .and_then(Recorder::partial)
-            .map(|p| format!("; the recording so far is in {}", p.display()))
-            .unwrap_or_default();
+            .map(std::path::Path::to_path_buf);
+        let partial = kept_in(partial.as_deref());
         self.error
             .get_or_insert_with(|| format!("--record: {e}{partial}"));
         self.file = None;
@@ -347,9 +347,7 @@ impl Sink for OmniRecorder {
         match file.finish() {
             Ok(n) => self.messages = n,
             Err(e) => {
-                let kept = partial
-                    .map(|p| format!("; the recording so far is in {}", p.display()))
-                    .unwrap_or_default();
+                let kept = kept_in(partial.as_deref());
                 self.error
                     .get_or_insert_with(|| format!("--record: {e}{kept}"));
             }
