@@ -380,7 +380,8 @@ mod tests {
             other => panic!("{other}"),
         }
         let text = e.to_string();
-        assert!(text.contains("2.3") && text.contains("1.0"), "{text}");
+        let ours = format!("{}.{}", PROTOCOL_VERSION.major, PROTOCOL_VERSION.minor);
+        assert!(text.contains("2.3") && text.contains(&ours), "{text}");
         assert!(text.contains("bash scripts/build-firmware"), "{text}");
     }
 
@@ -413,7 +414,11 @@ mod tests {
         });
         let c = connect(&mut link, Some(DeviceKind::MagPen), Duration::from_secs(2)).unwrap();
         assert_eq!(c.hello.kind, DeviceKind::MagPen);
-        assert_eq!(c.protocol, ProtocolVersion { major: 1, minor: 0 });
+        assert_eq!(
+            c.protocol,
+            protocol::PROTOCOL_VERSION,
+            "the common version: ours"
+        );
         assert_eq!(c.skipped, 3, "two corrupt frames and a heartbeat");
         assert_eq!(c.leftover, [0xaa, 0xbb]);
     }

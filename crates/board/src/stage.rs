@@ -32,16 +32,11 @@ pub enum StageSessionError {
     ParkTimeout,
     /// The board reported a fault other than a watchdog trip (stage limit, over-temperature,
     /// …); the safe state was commanded.
-    #[error("the board reported a fault: {}", describe_fault(&.0.fault))]
+    #[error("the board reported a fault: {}", .0.fault)]
     Fault(FaultReport),
     /// The link failed (the board went away).
     #[error(transparent)]
     Link(#[from] LinkError),
-}
-
-/// A fault as a person reads it (its Debug form names the variant and its fields).
-pub fn describe_fault(fault: &Fault) -> String {
-    format!("{fault:?}")
 }
 
 /// The stage as the board last reported it.

@@ -66,7 +66,12 @@ pub struct DeviceHello {
 
 /// Per-axis overflow flags of the eight magnetometers: bit `3·sensor + axis` (axis 0, 1, 2 =
 /// x, y, z) is set when that output was saturated (at full scale, or the LIS3MDL flagged a
-/// range overflow). Bits 24..=31 are reserved, sent as zero and ignored on receipt.
+/// range overflow).
+///
+/// Bits 24..=31 (protocol 1.1; reserved and sent as zero before): bit `24 + sensor` is set
+/// when that magnetometer overwrote a sample before the device read it (the LIS3MDL's ZYXOR
+/// flag), i.e. at least one sample of this sensor was lost between this frame and the one
+/// before. A 1.0 peer ignores them.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize)]
 #[cfg_attr(feature = "arbitrary", derive(arbitrary::Arbitrary))]
 pub struct OverflowFlags(pub u32);
@@ -100,6 +105,31 @@ impl OverflowFlags {
     /// True when any axis of magnetometer `sensor` overflowed.
     pub const fn any_axis(self, sensor: usize) -> bool {
         self.get(sensor, 0) || self.get(sensor, 1) || self.get(sensor, 2)
+    }
+
+    /// Whether magnetometer `sensor` (0..8) lost a sample before this frame (bit
+    /// `24 + sensor`); false for indices out of range.
+    pub const fn overrun(self, sensor: usize) -> bool {
+        sensor < MAGNETOMETER_COUNT && self.0 & (1 << (24 + sensor)) != 0
+    }
+
+    /// Sets or clears the overrun flag of magnetometer `sensor`; indices out of range are
+    /// ignored.
+    pub fn set_overrun(&mut self, sensor: usize, lost: bool) {
+        if sensor >= MAGNETOMETER_COUNT {
+            return;
+        }
+        let bit = 1u32 << (24 + sensor);
+        if lost {
+            self.0 |= bit;
+        } else {
+            self.0 &= !bit;
+        }
+    }
+
+    /// The overrun flags as a mask, bit `i` = magnetometer `i`.
+    pub const fn overrun_mask(self) -> u8 {
+        (self.0 >> 24) as u8
     }
 }
 
@@ -174,8 +204,23 @@ pub enum SensorFaultKind {
     Bus,
 }
 
+/// What went wrong with a coil's current monitor (an INA226 on I²C).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize)]
+#[cfg_attr(feature = "arbitrary", derive(arbitrary::Arbitrary))]
+pub enum MonitorFaultKind {
+    /// The I²C transfer failed or timed out: no answer at the address, or a bus held low.
+    Bus,
+    /// The part at the address is not an INA226 (manufacturer or die ID).
+    WrongIdentity,
+    /// The calibration register no longer holds what the firmware wrote: the part reset
+    /// (a supply dip), so its current register reads 0 A whatever flows.
+    CalibrationLost,
+}
+
 /// A fault. Every fault turns all actuators off and stays latched until
-/// [`ClearFault`](crate::HostMessage::ClearFault).
+/// [`ClearFault`](crate::HostMessage::ClearFault). Variant order is part of the wire format:
+/// append only (protocol 1.1 appended [`CurrentMonitor`](Self::CurrentMonitor) and
+/// [`BridgeFault`](Self::BridgeFault)).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, MaxSize)]
 #[cfg_attr(feature = "arbitrary", derive(arbitrary::Arbitrary))]
 pub enum Fault {
@@ -210,6 +255,89 @@ pub enum Fault {
         /// Axis (0 = x, 1 = y).
         axis: u8,
     },
+    /// A coil's current monitor failed: without a current measurement the coil is not driven.
+    CurrentMonitor {
+        /// Coil index (Omni: 0, 1, 2 = x, y, z; MagPen: 0).
+        coil: u8,
+        /// What failed.
+        kind: MonitorFaultKind,
+    },
+    /// A coil's H-bridge driver reported a fault on its fault output (the Pololu G2's FLT:
+    /// under-voltage, over-temperature or short circuit).
+    BridgeFault {
+        /// Coil index (Omni: 0, 1, 2 = x, y, z).
+        coil: u8,
+    },
+}
+
+impl core::fmt::Display for SensorFaultKind {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            Self::NoResponse => "no response on the bus",
+            Self::WrongIdentity => "WHO_AM_I is not a LIS3MDL's",
+            Self::Stuck => "output stuck",
+            Self::Bus => "bus transfer failed",
+        })
+    }
+}
+
+impl core::fmt::Display for MonitorFaultKind {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            Self::Bus => "I²C transfer failed or timed out",
+            Self::WrongIdentity => "the part is not an INA226",
+            Self::CalibrationLost => "calibration lost (the INA226 reset)",
+        })
+    }
+}
+
+/// The coil's name: x, y, z for the Omni's coils 0, 1, 2 (the MagPen's one coil is 0 too).
+fn coil_name(coil: u8) -> &'static str {
+    match coil {
+        0 => "x",
+        1 => "y",
+        2 => "z",
+        _ => "?",
+    }
+}
+
+/// One line for people: `over-current on coil x: 21.30 A`.
+impl core::fmt::Display for Fault {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match *self {
+            Self::OverTemperature { coil, temperature } => write!(
+                f,
+                "over-temperature on coil {}: {temperature:.1} °C",
+                coil_name(coil)
+            ),
+            Self::OverCurrent { coil, current } => {
+                write!(
+                    f,
+                    "over-current on coil {}: {current:.2} A",
+                    coil_name(coil)
+                )
+            }
+            Self::Watchdog { silent_for_us } => write!(
+                f,
+                "watchdog: no host message for {:.1} ms",
+                f64::from(silent_for_us) / 1e3
+            ),
+            Self::SensorFault { sensor, kind } => write!(f, "magnetometer {sensor}: {kind}"),
+            Self::StageLimit { axis } => write!(
+                f,
+                "stage limit switch closed on the {} axis outside homing",
+                if axis == 0 { "x" } else { "y" }
+            ),
+            Self::CurrentMonitor { coil, kind } => {
+                write!(f, "current monitor of coil {}: {kind}", coil_name(coil))
+            }
+            Self::BridgeFault { coil } => write!(
+                f,
+                "H-bridge of coil {} reports a fault (under-voltage, over-temperature or short)",
+                coil_name(coil)
+            ),
+        }
+    }
 }
 
 /// A fault and when it happened.

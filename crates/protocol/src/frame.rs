@@ -319,7 +319,9 @@ mod tests {
             uptime_us: 2,
         });
         let mut buf = [0u8; MAX_FRAME_LEN];
-        let wire = encode(&msg, &mut buf).unwrap();
+        // Version 1.0, so the golden bytes below stay those of the first release.
+        let v1_0 = ProtocolVersion { major: 1, minor: 0 };
+        let wire = encode_with_version(&msg, v1_0, &mut buf).unwrap();
         // raw: major 1, minor 0, 'D', variant 1, seq 1, uptime 2, then the CRC.
         let body = [1u8, 0, b'D', 1, 1, 2];
         let crc = CRC.checksum(&body).to_le_bytes();

@@ -61,7 +61,7 @@ pub use stream::StreamDecoder;
 use postcard::experimental::max_size::MaxSize;
 
 /// The protocol version this build speaks. See `README.md` for when each part changes.
-pub const PROTOCOL_VERSION: ProtocolVersion = ProtocolVersion { major: 1, minor: 0 };
+pub const PROTOCOL_VERSION: ProtocolVersion = ProtocolVersion { major: 1, minor: 1 };
 
 /// Number of magnetometers in an Omni sensor frame.
 pub const MAGNETOMETER_COUNT: usize = 8;

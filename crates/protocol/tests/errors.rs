@@ -103,7 +103,11 @@ fn another_major_version_is_rejected_naming_both() {
         );
         let text = err.to_string();
         assert!(
-            text.contains(&format!("{major}.{minor}")) && text.contains("1.0"),
+            text.contains(&format!("{major}.{minor}"))
+                && text.contains(&format!(
+                    "{}.{}",
+                    PROTOCOL_VERSION.major, PROTOCOL_VERSION.minor
+                )),
             "{text}"
         );
         // The handshake turns it into a rejection.

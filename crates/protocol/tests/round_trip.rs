@@ -26,7 +26,8 @@ fn round_trip<M: Message + PartialEq + std::fmt::Debug>(m: &M) {
     assert_eq!(got[0].as_ref(), Ok(m));
     assert_eq!(stream.buffered(), 0);
     // The frame follows the documented layout byte for byte.
-    let raw = raw_frame(1, 0, M::DIRECTION.tag(), &payload(m));
+    let v = protocol::PROTOCOL_VERSION;
+    let raw = raw_frame(v.major, v.minor, M::DIRECTION.tag(), &payload(m));
     assert_eq!(wire, common::wire(&raw));
 }
 

@@ -6,7 +6,7 @@ use arbitrary::{Arbitrary, Unstructured};
 use proptest::prelude::*;
 use protocol::device::{
     ClampReason, ClampReport, CoilSample, DeviceHello, DeviceKind, Fault, FaultReport, LoopBudget,
-    MagPenFrame, OmniFrame, OverflowFlags, SensorFaultKind, Status,
+    MagPenFrame, MonitorFaultKind, OmniFrame, OverflowFlags, SensorFaultKind, Status,
 };
 use protocol::host::{CoilCurrents, CoilDuties, HostHello, StageSetpoint};
 use protocol::{
@@ -52,9 +52,11 @@ pub fn fault_variant(f: &Fault) -> usize {
         Fault::Watchdog { .. } => 2,
         Fault::SensorFault { .. } => 3,
         Fault::StageLimit { .. } => 4,
+        Fault::CurrentMonitor { .. } => 5,
+        Fault::BridgeFault { .. } => 6,
     }
 }
-pub const FAULT_VARIANTS: usize = 5;
+pub const FAULT_VARIANTS: usize = 7;
 
 pub fn omni_config() -> Config {
     Config {
@@ -144,6 +146,11 @@ pub fn device_samples() -> Vec<DeviceMessage> {
             kind: SensorFaultKind::WrongIdentity,
         },
         Fault::StageLimit { axis: 1 },
+        Fault::CurrentMonitor {
+            coil: 1,
+            kind: MonitorFaultKind::CalibrationLost,
+        },
+        Fault::BridgeFault { coil: 2 },
     ];
     let mut v = vec![
         DeviceMessage::Hello(DeviceHello {
