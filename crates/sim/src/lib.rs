@@ -5,6 +5,7 @@
 //! | module | device |
 //! |---|---|
 //! | [`omni`] | Omni: the firmware's drivers on part models; coils (R-L, copper heating), eight magnetometers (noise, quantisation, clipping), tool scripted or in a reacting hand |
+//! | [`faults`] | hardware faults a virtual board can be built with (reversed DIR, a missing or stuck magnetometer, a stuck I²C bus, a current monitor that resets) |
 //! | [`parts`] | register-level models of the LIS3MDL (SPI), INA226 (I²C), PWM and GPIO behind the embedded-hal traits |
 //! | [`magpen`] | MagPen stage: exact step timing from the firmware's profiles, home switches, electromagnet coil; optionally a pen |
 //! | [`pen`] | MagPen's pen tip pulled by a simulated hand along an intended path and by the electromagnet; the digitizer |
@@ -13,12 +14,14 @@
 //! Everything is deterministic for a given seed and runs faster than real time, unless a
 //! [`realtime::Pacer`] holds it to the wall clock.
 
+pub mod faults;
 pub mod magpen;
 pub mod omni;
 pub mod parts;
 pub mod pen;
 pub mod realtime;
 
+pub use faults::{OmniFaults, SimFault, UnknownFault};
 pub use magpen::{MagPenTruth, PenTruth, VirtualMagPen};
 pub use omni::{OmniHand, OmniHandConfig, OmniSimConfig, OmniTruth, ToolOrientation, VirtualOmni};
 pub use pen::{Digitizer, Hand, HandConfig, PenSample, UserProfile};

@@ -26,7 +26,7 @@
 //! [`VirtualOmni::truth`], never on the byte stream.
 
 use firmware::drivers::ina226::Calibration;
-use firmware::drivers::{DirPolarity, HBridge, Ina226};
+use firmware::drivers::{DirPolarity, Direction, HBridge, Ina226};
 use firmware::hardware::{self, omni_board};
 use firmware::omni::{ConfigError, OmniLoopConfig};
 use magnetics::coil::{CoilParams, CoilThermal};
@@ -36,6 +36,7 @@ use protocol::device::{DeviceHello, DeviceKind};
 use protocol::{COIL_COUNT, MAGNETOMETER_COUNT, PROTOCOL_VERSION, SoftwareVersion};
 
 use crate::Rng;
+use crate::faults::OmniFaults;
 use crate::parts::{Ina226Model, Lis3mdlModel, PinModel, PwmModel};
 
 /// PWM counts per period of the coil bridges (the Teensy's FlexPWM at 20 kHz from 150 MHz).
@@ -84,6 +85,8 @@ pub struct OmniSimConfig {
     pub firmware: OmniLoopConfig,
     /// Noise seed.
     pub seed: u64,
+    /// Injected hardware faults ([`crate::faults`]); none by default.
+    pub faults: OmniFaults,
 }
 
 impl OmniSimConfig {
@@ -113,6 +116,7 @@ impl OmniSimConfig {
             shunt_ohms: f64::from(omni_board::SHUNT_OHMS),
             firmware: OmniLoopConfig::omni_v2(),
             seed: 1,
+            faults: OmniFaults::default(),
         }
     }
 }
@@ -311,6 +315,9 @@ pub struct VirtualOmni {
     next_hand_us: u64,
     /// Per sensor: the data rate it converts at (Hz) and its next conversion (µs).
     conversions: [Option<(f64, f64)>; MAGNETOMETER_COUNT],
+    /// The DIR polarity the firmware's bridges are built with.
+    polarity: DirPolarity,
+    faults: OmniFaults,
 }
 
 impl VirtualOmni {
@@ -334,20 +341,18 @@ impl VirtualOmni {
         let mags = SimMagnetometers::new(sensors);
         let monitors = core::array::from_fn(|k| {
             let address = omni_board::MONITOR_ADDRESSES[k];
-            let model = Ina226Model::new(
+            let mut model = Ina226Model::new(
                 address,
                 config.shunt_ohms,
                 config.coils[k].noise,
                 rng.fork(),
             );
+            model.hold_bus_low(config.faults.stuck_i2c);
             Ina226::new(model, address)
         });
+        let polarity = DirPolarity::PositiveIsHigh;
         let bridges = core::array::from_fn(|_| {
-            HBridge::new(
-                PwmModel::new(PWM_COUNTS),
-                PinModel::default(),
-                DirPolarity::PositiveIsHigh,
-            )
+            HBridge::new(PwmModel::new(PWM_COUNTS), PinModel::default(), polarity)
         });
         let calibration = Calibration::new(omni_board::SHUNT_OHMS, omni_board::MAX_CURRENT)
             .map_err(|_| ConfigError::Limit("shunt calibration"))?;
@@ -389,6 +394,8 @@ impl VirtualOmni {
             next_read_us: period_us,
             next_hand_us: 0,
             conversions: [None; MAGNETOMETER_COUNT],
+            polarity,
+            faults: config.faults,
         };
         dev.schedule_conversions();
         Ok(dev)
@@ -477,6 +484,7 @@ impl VirtualOmni {
         let end = self.now_us + duration_us;
         loop {
             self.schedule_conversions();
+            self.inject_monitor_reset();
             let tick = (self.last_tick_us + self.period_us) as f64;
             let read = self.next_read_us as f64;
             let hand = if self.hand.is_some() {
@@ -509,9 +517,24 @@ impl VirtualOmni {
         self.now_us = end;
     }
 
+    /// An injected [`crate::SimFault::MonitorReset`], once its time has come.
+    fn inject_monitor_reset(&mut self) {
+        if let Some((k, at_us)) = self.faults.monitor_reset
+            && self.world.t_us >= at_us as f64
+        {
+            if let Some(m) = self.app.hardware_mut().1.monitor_bus_mut(k) {
+                m.power_on_reset();
+            }
+            self.faults.monitor_reset = None;
+        }
+    }
+
     fn convert(&mut self, i: usize) {
         let field = self.world.field_at_sensor(i);
-        if let Some(m) = self.app.hardware_mut().0.bus_mut(i) {
+        let stuck = self.faults.stuck_sensors & (1 << i) != 0;
+        if let Some(m) = self.app.hardware_mut().0.bus_mut(i)
+            && !stuck
+        {
             m.convert(&field);
         }
         if let Some((rate, next)) = &mut self.conversions[i] {
@@ -529,10 +552,15 @@ impl VirtualOmni {
             }
         }
         self.app.control_tick(t, 0, 0);
+        // The bridge drives positive current when DIR is at the firmware's level for
+        // positive, unless the driver follows the other convention (the injected fault).
+        let positive_level = self.polarity.is_high(Direction::Positive);
+        let reversed = self.faults.reversed_dir;
         let coils = &self.app.hardware_mut().1;
         for k in 0..COIL_COUNT {
             self.world.duty[k] = coils.bridge(k).map_or(0.0, |b| {
-                let sign = if b.dir().is_high() { 1.0 } else { -1.0 };
+                let positive = (b.dir().is_high() == positive_level) != reversed;
+                let sign = if positive { 1.0 } else { -1.0 };
                 sign * b.pwm().fraction()
             });
         }

@@ -295,6 +295,7 @@ pub struct Ina226Model {
     shunt: i16,
     bus: u16,
     responding: bool,
+    bus_held_low: bool,
 }
 
 impl Ina226Model {
@@ -314,7 +315,26 @@ impl Ina226Model {
             shunt: 0,
             bus: 0,
             responding: true,
+            bus_held_low: false,
         }
+    }
+
+    /// Holds the bus low (a stuck SDA/SCL: a bare board without pull-ups, a shorted cable):
+    /// every transfer fails with [`ErrorKind::Bus`], as the Teensy's LPI2C reports its pin-low
+    /// timeout.
+    pub fn hold_bus_low(&mut self, held: bool) {
+        self.bus_held_low = held;
+    }
+
+    /// A power-on reset (a supply dip): every register back to its reset value, the
+    /// calibration 0, so the current register reads 0 whatever flows until it is written again.
+    pub fn power_on_reset(&mut self) {
+        let (address, shunt_ohms, noise, rng) =
+            (self.address, self.shunt_ohms, self.noise, self.rng.clone());
+        let (responding, held) = (self.responding, self.bus_held_low);
+        *self = Self::new(address, shunt_ohms, noise, rng);
+        self.responding = responding;
+        self.bus_held_low = held;
     }
 
     /// Whether the part acknowledges its address (false: a broken or missing part).
@@ -371,9 +391,7 @@ impl Ina226Model {
     fn write_register(&mut self, pointer: u8, value: u16) {
         match pointer {
             ina_reg::CONFIGURATION if value & ina226::bits::CONFIG_RESET != 0 => {
-                let (address, shunt_ohms, noise, rng) =
-                    (self.address, self.shunt_ohms, self.noise, self.rng.clone());
-                *self = Self::new(address, shunt_ohms, noise, rng);
+                self.power_on_reset();
             }
             ina_reg::CONFIGURATION => self.config = value,
             ina_reg::CALIBRATION => self.calibration = value & ina226::CAL_MAX,
@@ -394,6 +412,9 @@ impl I2c for Ina226Model {
         address: u8,
         operations: &mut [i2c::Operation<'_>],
     ) -> Result<(), ErrorKind> {
+        if self.bus_held_low {
+            return Err(ErrorKind::Bus);
+        }
         if address != self.address || !self.responding {
             return Err(ErrorKind::NoAcknowledge(NoAcknowledgeSource::Address));
         }

@@ -483,3 +483,106 @@ fn a_coil_whose_monitor_stops_answering_is_driven_at_zero() {
     dev.advance(2_000);
     assert!(dev.truth().duties[1] > 0.1);
 }
+
+/// The virtual Omni built with `faults`, the tool far away, after a handshake.
+fn faulty(faults: &[sim::SimFault]) -> (VirtualOmni, Host) {
+    let mut config = OmniSimConfig::omni_v2();
+    for f in faults {
+        f.apply(&mut config);
+    }
+    let mut dev = VirtualOmni::new(config).unwrap();
+    let mut host = Host::new();
+    host.hello(&mut dev, PROTOCOL_VERSION);
+    (dev, host)
+}
+
+#[test]
+fn injected_reversed_dir_turns_the_current_against_the_duty() {
+    for reversed in [false, true] {
+        let faults: &[sim::SimFault] = if reversed {
+            &[sim::SimFault::ReversedDir]
+        } else {
+            &[]
+        };
+        let (mut dev, mut host) = faulty(faults);
+        for _ in 0..3 {
+            host.currents(&mut dev, [2.0, 0.0, 0.0]);
+            dev.advance(10_000);
+        }
+        host.poll(&mut dev);
+        let truth = dev.truth();
+        let applied = dev.app().hardware().1.applied_duties()[0];
+        assert!(applied > 0.05, "the firmware drives +: {applied}");
+        let measured = host.frames().last().unwrap().coils[0].current;
+        if reversed {
+            assert!(
+                truth.currents[0] < -1.0 && measured < -1.0,
+                "{truth:?} {measured}"
+            );
+        } else {
+            assert!(
+                truth.currents[0] > 1.0 && measured > 1.0,
+                "{truth:?} {measured}"
+            );
+        }
+    }
+}
+
+#[test]
+fn injected_stuck_i2c_leaves_every_coil_unmeasured_and_undriven() {
+    let (mut dev, mut host) = faulty(&[sim::SimFault::StuckI2c]);
+    assert!((0..3).all(|k| !dev.app().hardware().1.monitor_ok(k)));
+    for _ in 0..5 {
+        host.currents(&mut dev, [2.0, 2.0, 2.0]);
+        dev.advance(10_000);
+    }
+    host.poll(&mut dev);
+    assert_eq!(dev.truth().duties, [0.0; 3]);
+    let frames = host.frames();
+    assert!(!frames.is_empty());
+    assert!(
+        frames
+            .iter()
+            .all(|f| f.coils.iter().all(|c| !c.current.is_finite())),
+        "no current reading from a stuck bus"
+    );
+}
+
+#[test]
+fn injected_stuck_sensor_stops_converting_after_boot() {
+    let (mut dev, mut host) = faulty(&[sim::SimFault::StuckSensor(6)]);
+    for _ in 0..30 {
+        dev.advance(10_000);
+        host.poll(&mut dev);
+    }
+    assert_eq!(dev.sensor_model(6).unwrap().conversions(), 0);
+    assert!(dev.sensor_model(5).unwrap().conversions() > 30);
+    let frames = host.frames();
+    assert!(frames.len() > 30);
+    assert!(frames.iter().all(|f| f.stale & (1 << 6) != 0));
+}
+
+#[test]
+fn injected_monitor_reset_makes_its_current_read_zero_while_current_flows() {
+    let (mut dev, mut host) = faulty(&[sim::SimFault::MonitorReset { coil: 2 }]);
+    let mut t = 0;
+    while t < sim::faults::MONITOR_RESET_AT_US + 50_000 {
+        host.currents(&mut dev, [0.0, 0.0, 2.0]);
+        dev.advance(10_000);
+        host.poll(&mut dev);
+        t += 10_000;
+    }
+    let frames = host.frames();
+    let before = frames
+        .iter()
+        .rev()
+        .find(|f| f.timestamp_us < sim::faults::MONITOR_RESET_AT_US)
+        .unwrap();
+    assert!((before.coils[2].current - 2.0).abs() < 0.2, "{before:?}");
+    let after = frames.last().unwrap();
+    assert_eq!(
+        after.coils[2].current, 0.0,
+        "calibration 0: the register reads 0 A"
+    );
+    assert!(dev.truth().currents[2] > 1.5, "{:?}", dev.truth());
+}
