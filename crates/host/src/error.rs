@@ -141,6 +141,9 @@ pub enum HapticsError {
     /// The summary could not be serialised.
     #[error("the summary: {0}")]
     Json(#[from] serde_json::Error),
+    /// `haptics selftest`: it could not run, or checks failed.
+    #[error("selftest: {0}")]
+    Selftest(#[from] crate::selftest::SelftestError),
 }
 
 impl HapticsError {
@@ -171,6 +174,7 @@ impl HapticsError {
             Self::Serve(ServeError::Options(_)) => Usage,
             Self::Serve(ServeError::Files(e)) if e.is_usage() => Usage,
             Self::Echo(EchoError::UnknownTopic(_)) => Usage,
+            Self::Selftest(crate::selftest::SelftestError::FaultWithoutSim(_)) => Usage,
             // The map needs a flag the device cannot stand in for (`--x-range`, `--area`).
             Self::Digitizer(DigitizerError::Map(..)) => Usage,
             _ => Runtime,

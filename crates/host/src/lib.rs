@@ -22,5 +22,6 @@ pub mod omni;
 pub mod record;
 pub mod replay;
 pub mod replay_cli;
+pub mod selftest;
 pub mod stats;
 pub mod virtual_board;

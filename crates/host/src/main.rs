@@ -40,6 +40,9 @@ enum Command {
     Calibrate(host::calibrate::CalibrateArgs),
     /// MagPen: pen samples → Kalman → MPCC (or a baseline) → stage and electromagnet.
     Magpen(host::magpen::cli::MagPenArgs),
+    /// The bring-up check after flashing: every sensor, monitor, coil (or axis) and the
+    /// watchdog, one row each, with the fix for each failure.
+    Selftest(host::selftest::SelftestArgs),
 }
 
 /// A flag that Ctrl-C (SIGINT), SIGTERM or SIGHUP sets: the loops check it and end cleanly
@@ -110,6 +113,15 @@ fn run(cli: Cli) -> Result<(), HapticsError> {
             Ok(())
         }
         Command::Magpen(args) => finish(host::magpen::cli::run_cli(&args, &*stop_on_signal()?)),
+        Command::Selftest(args) => {
+            let report = host::selftest::run_cli(&args)?;
+            if args.json {
+                print_json(&report.to_json())?;
+            } else {
+                print!("{}", report.to_text());
+            }
+            Ok(report.outcome()?)
+        }
     }
 }
 
