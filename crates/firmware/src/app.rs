@@ -7,7 +7,8 @@
 //! Calls, all with the caller's monotonic clock in µs:
 //! * [`OmniApp::receive`]: bytes from the host (any chunking);
 //! * [`OmniApp::control_tick`]: the current loop, every `period_us` (1 kHz);
-//! * [`OmniApp::sensor_tick`]: one magnetometer sample → one [`OmniFrame`], at the data rate;
+//! * [`OmniApp::sensor_tick`]: one magnetometer poll, at twice the data rate; an [`OmniFrame`]
+//!   once every present sensor has a new sample ([`OmniApp::sensor_tick`] has the rule);
 //! * [`OmniApp::transmit`]: bytes for the host.
 //!
 //! Until a host hello of our protocol major version arrives, commands are refused and the coils
@@ -29,10 +30,19 @@ use crate::safety::Safety;
 
 /// The eight magnetometers as the application needs them.
 pub trait MagnetometerArray {
-    /// Reads every sensor into `counts` (axes in each sensor's own frame); returns the
-    /// overflow flags and the mask of sensors that failed to deliver (their counts are left
-    /// as they were).
-    fn read(&mut self, counts: &mut [[i16; 3]; MAGNETOMETER_COUNT]) -> (OverflowFlags, u8);
+    /// Reads the sensors of the mask `sensors` (bit `i` = sensor `i`) into `counts` (axes in
+    /// each sensor's own frame); returns the overflow flags (per-axis range overflow as last
+    /// read, and the overrun bit of each sensor read now that lost a sample) and the mask of
+    /// sensors that delivered a new sample (the others' counts are left as they were).
+    fn read(
+        &mut self,
+        sensors: u8,
+        counts: &mut [[i16; 3]; MAGNETOMETER_COUNT],
+    ) -> (OverflowFlags, u8);
+    /// The sensors in service (bit `i` = sensor `i`): a frame waits for a new sample from each.
+    fn present(&self) -> u8 {
+        u8::MAX
+    }
     /// Applies a range and data rate to every sensor; false if any sensor refused.
     fn configure(&mut self, range: MagRange, rate: MagDataRate) -> bool;
     /// Why sensor `sensor` is out of service (it failed at boot and is always stale), or
@@ -50,7 +60,25 @@ pub trait CoilHardware {
     fn measure(&mut self) -> [CoilSample; COIL_COUNT];
     /// Applies duties in [−1, 1] (sign = polarity).
     fn drive(&mut self, duties: [f32; COIL_COUNT]);
+    /// The hardware fault of coil `coil` — its current monitor out of service
+    /// ([`Fault::CurrentMonitor`]) or its bridge driver reporting one ([`Fault::BridgeFault`]) —
+    /// kept until [`clear_faults`](Self::clear_faults), `None` while the coil's hardware works.
+    /// The application reports and latches a new one (after the handshake), and the hardware
+    /// keeps that coil undriven meanwhile.
+    fn fault(&self, coil: usize) -> Option<Fault> {
+        let _ = coil;
+        None
+    }
+    /// The host's `ClearFault`: try to bring faulted parts back (e.g. re-initialise a
+    /// monitor). A cause that persists shows up again in [`fault`](Self::fault).
+    fn clear_faults(&mut self) {}
 }
+
+/// Polls of [`OmniApp::sensor_tick`] after which a frame goes out even if a present sensor has
+/// no new sample (it is then stale): with polls at twice the data rate, 1.5 sample periods, so
+/// a sensor that stopped (or a slower clock) cannot stop the frames, and a healthy one, whose
+/// next sample comes within 2 polls, is not cut off.
+pub const MAX_POLLS_PER_FRAME: u8 = 3;
 
 /// Bytes waiting for the host: one fixed buffer, oldest first. When it is full, new frames are
 /// dropped and counted (the host sees the gap in the frame sequence numbers).
@@ -268,6 +296,14 @@ pub struct OmniApp<M, C> {
     last_coils: [CoilSample; COIL_COUNT],
     next_status_us: u64,
     budget: BudgetMeter,
+    /// Sensors with a new sample since the last frame.
+    fresh: u8,
+    /// Sensors that lost a sample (ZYXOR) since the last frame.
+    overrun: u8,
+    /// Polls since the last frame.
+    polls: u8,
+    /// The coil faults reported (and latched) since the last handshake or `ClearFault`.
+    coil_faults_reported: [Option<Fault>; COIL_COUNT],
 }
 
 impl<M: MagnetometerArray, C: CoilHardware> OmniApp<M, C> {
@@ -303,6 +339,10 @@ impl<M: MagnetometerArray, C: CoilHardware> OmniApp<M, C> {
             last_coils: [CoilSample::default(); COIL_COUNT],
             next_status_us: 0,
             budget: BudgetMeter::default(),
+            fresh: 0,
+            overrun: 0,
+            polls: 0,
+            coil_faults_reported: [None; COIL_COUNT],
         })
     }
 
@@ -338,6 +378,8 @@ impl<M: MagnetometerArray, C: CoilHardware> OmniApp<M, C> {
                 LinkEvent::Established => {
                     self.control.host_message(now_us);
                     self.report_sensor_faults(now_us);
+                    self.coil_faults_reported = [None; COIL_COUNT];
+                    self.report_coil_faults(now_us);
                 }
                 LinkEvent::Rejected => self.control.rejected(),
                 LinkEvent::Message(msg) => self.handle(now_us, msg),
@@ -355,6 +397,27 @@ impl<M: MagnetometerArray, C: CoilHardware> OmniApp<M, C> {
                     sensor: sensor as u8,
                     kind,
                 };
+                self.control.latch_fault(now_us, fault);
+                self.link.send(&DeviceMessage::Fault(FaultReport {
+                    timestamp_us: now_us,
+                    fault,
+                }));
+            }
+        }
+    }
+
+    /// Reports and latches each coil's hardware fault ([`CoilHardware::fault`]) that was not
+    /// reported since the last handshake or `ClearFault`: a monitor that failed at boot is
+    /// reported after the handshake (as the sensors are), one that fails at run time in the
+    /// control period that finds it.
+    fn report_coil_faults(&mut self, now_us: u64) {
+        for k in 0..COIL_COUNT {
+            let fault = self.coils.fault(k);
+            if fault == self.coil_faults_reported[k] {
+                continue;
+            }
+            self.coil_faults_reported[k] = fault;
+            if let Some(fault) = fault {
                 self.control.latch_fault(now_us, fault);
                 self.link.send(&DeviceMessage::Fault(FaultReport {
                     timestamp_us: now_us,
@@ -395,7 +458,11 @@ impl<M: MagnetometerArray, C: CoilHardware> OmniApp<M, C> {
                 }
                 self.link.send(&DeviceMessage::ConfigAck(self.config));
             }
-            HostMessage::ClearFault => self.control.clear_fault(),
+            HostMessage::ClearFault => {
+                self.coils.clear_faults();
+                self.coil_faults_reported = [None; COIL_COUNT];
+                self.control.clear_fault();
+            }
             HostMessage::RequestStatus => self.push_status(now_us),
         }
     }
@@ -405,6 +472,9 @@ impl<M: MagnetometerArray, C: CoilHardware> OmniApp<M, C> {
     pub fn control_tick(&mut self, now_us: u64, cycles_used: u32, cycles_available: u32) {
         let measured = self.coils.measure();
         self.last_coils = measured;
+        if self.link.is_established() {
+            self.report_coil_faults(now_us);
+        }
         let (duties, new_fault) = self.control.tick(now_us, &measured);
         self.coils.drive(duties);
         if let Some(fault) = new_fault {
@@ -421,10 +491,36 @@ impl<M: MagnetometerArray, C: CoilHardware> OmniApp<M, C> {
         }
     }
 
-    /// One magnetometer sample: reads the array and queues an [`OmniFrame`] (after the
-    /// handshake; before it, only the hardware is exercised).
+    /// One magnetometer poll; call it at **twice the configured data rate**. The sensors are
+    /// read on their own clocks, not the caller's: each poll reads only the present sensors
+    /// that have not delivered a new sample since the last frame, and a frame is queued when
+    /// every present sensor has one (or after [`MAX_POLLS_PER_FRAME`] polls, the missing ones
+    /// stale). So no frame repeats a sample, and a sample is lost only when a sensor's clock
+    /// runs ahead of the slowest one's; a sensor that lost one (LIS3MDL ZYXOR) since the last
+    /// frame has its [`OverflowFlags::overrun`] bit set.
+    ///
+    /// The frame's `timestamp_us` is `now_us` of the poll that completed it; each sample in it
+    /// was converted between 1.5 sample periods before that and the poll (one period for the
+    /// sensors' relative phase, half one for the polling). Before the handshake only the
+    /// hardware is exercised.
     pub fn sensor_tick(&mut self, now_us: u64) {
-        let (overflow, stale) = self.mags.read(&mut self.counts);
+        let present = self.mags.present();
+        let (flags, fresh) = self.mags.read(present & !self.fresh, &mut self.counts);
+        self.fresh |= fresh;
+        self.overrun |= flags.overrun_mask();
+        self.polls = self.polls.saturating_add(1);
+        let complete = present != 0 && self.fresh & present == present;
+        if !complete && self.polls < MAX_POLLS_PER_FRAME {
+            return;
+        }
+        let mut overflow = OverflowFlags(flags.0 & 0x00FF_FFFF);
+        for i in 0..MAGNETOMETER_COUNT {
+            overflow.set_overrun(i, self.overrun & (1 << i) != 0);
+        }
+        let stale = !self.fresh;
+        self.fresh = 0;
+        self.overrun = 0;
+        self.polls = 0;
         if !self.link.is_established() {
             return;
         }

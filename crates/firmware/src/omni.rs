@@ -3,7 +3,9 @@
 //! 1. **Trips**: a measured current beyond `trip_current` latches
 //!    [`Fault::OverCurrent`]; a starved host watchdog latches [`Fault::Watchdog`]; a coil whose
 //!    temperature read off its resistance passes the maximum latches
-//!    [`Fault::OverTemperature`]. Any latched fault (or a starved watchdog) → all duties 0.
+//!    [`Fault::OverTemperature`]; a coil whose measured current keeps the opposite sign of its
+//!    applied voltage latches [`Fault::CurrentMonitor`] (see [`REVERSED_SIGN_TICKS`]). Any
+//!    latched fault (or a starved watchdog) → all duties 0.
 //! 2. **Resistance drift**: each coil's resistance and temperature are observed from a sliding
 //!    window of its measured voltage and current ([`TemperatureObserver`]: least squares over
 //!    the last [`WINDOW`] ticks, only while the current is steady within 5 % so the inductive
@@ -20,7 +22,7 @@ use magnetics::coil::{
     CoilError, CoilParams, LimitReason, OBSERVER_WINDOW, TemperatureObserver, ThermalGuard, duty,
 };
 use protocol::COIL_COUNT;
-use protocol::device::{ClampReason, ClampReport, CoilSample, Fault};
+use protocol::device::{ClampReason, ClampReport, CoilSample, Fault, MonitorFaultKind};
 
 use crate::safety::{Safety, clamp_symmetric};
 
@@ -31,6 +33,25 @@ pub const WINDOW: usize = OBSERVER_WINDOW;
 /// Consecutive ticks a coil's resistance must read above its temperature limit before
 /// [`Fault::OverTemperature`] latches (50 ms at 1 kHz).
 pub const OVER_TEMPERATURE_TICKS: u32 = 50;
+
+/// Consecutive significant samples (see [`REVERSED_SIGN_MIN_CURRENT`]) in which a coil's
+/// measured current has the opposite sign of its applied voltage before the loop latches
+/// `Fault::CurrentMonitor { coil, kind: MonitorFaultKind::CalibrationLost }` (50 ms at 1 kHz).
+///
+/// A current that opposes the applied voltage for long is not physics (a resistive-inductive
+/// coil follows its voltage within a few L/R time constants, ≈ 1.5 ms for the Omni's coils) but
+/// a sign error between the drive and the shunt: a DIR polarity that does not match the bridge
+/// (the Pololu G2 drives A → B with DIR *low*), or a shunt wired the other way round. The
+/// resistance estimate would then be negative, which the observer rejects, so the resistance
+/// drift compensation and the over-temperature trip would silently stop working; hence a
+/// fault. The protocol has no kind for it; `CalibrationLost` ("the current reading's scale is
+/// not what the firmware set") is the closest existing one: the reading's scale is −1.
+pub const REVERSED_SIGN_TICKS: u32 = 50;
+/// |current| (A) from which a sample counts for the sign check: well above the monitors'
+/// offset and noise.
+pub const REVERSED_SIGN_MIN_CURRENT: f32 = 1.0;
+/// |voltage| (V) from which a sample counts for the sign check (≈ 2 % duty at 12 V).
+pub const REVERSED_SIGN_MIN_VOLTAGE: f32 = 0.25;
 
 /// Why a loop configuration was refused.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -108,6 +129,7 @@ pub struct OmniLoop {
     duties: [f32; COIL_COUNT],
     thermal_limited: bool,
     over_temperature_ticks: [u32; COIL_COUNT],
+    reversed_sign_ticks: [u32; COIL_COUNT],
 }
 
 impl OmniLoop {
@@ -131,6 +153,7 @@ impl OmniLoop {
         Ok(Self {
             observers: config.coils.map(TemperatureObserver::new),
             over_temperature_ticks: [0; COIL_COUNT],
+            reversed_sign_ticks: [0; COIL_COUNT],
             guard,
             safety: Safety::new(config.watchdog_timeout_us),
             setpoint: Setpoint::Currents([0.0; COIL_COUNT]),
@@ -249,6 +272,31 @@ impl OmniLoop {
         self.thermal_limited
     }
 
+    /// Counts samples whose current opposes the applied voltage ([`REVERSED_SIGN_TICKS`]);
+    /// samples where both agree reset the count, insignificant ones leave it.
+    fn check_sign(&mut self, now_us: u64, k: usize, m: &CoilSample) {
+        let significant = m.current.abs() >= REVERSED_SIGN_MIN_CURRENT
+            && m.voltage.abs() >= REVERSED_SIGN_MIN_VOLTAGE;
+        if !significant {
+            return; // also NaN
+        }
+        if (m.current > 0.0) == (m.voltage > 0.0) {
+            self.reversed_sign_ticks[k] = 0;
+            return;
+        }
+        self.reversed_sign_ticks[k] += 1;
+        if self.reversed_sign_ticks[k] >= REVERSED_SIGN_TICKS {
+            self.reversed_sign_ticks[k] = 0;
+            self.safety.latch(
+                now_us,
+                Fault::CurrentMonitor {
+                    coil: k as u8,
+                    kind: MonitorFaultKind::CalibrationLost,
+                },
+            );
+        }
+    }
+
     /// One control period: measured coil voltages and currents in, H-bridge duties out
     /// (finite, in [−1, 1]; all zero while outputs are disabled). Returns the fault latched in
     /// this tick, if any, so it can be reported once.
@@ -280,6 +328,7 @@ impl OmniLoop {
                     },
                 );
             }
+            self.check_sign(now_us, k, m);
             // Non-finite samples are not taken; an implausible estimate (outside a copper
             // coil's −40 to +250 °C) leaves the previous one.
             self.observers[k].update(m.voltage, m.current);

@@ -315,6 +315,30 @@ impl Calibration {
         SHUNT_FULL_SCALE / self.shunt_ohms
     }
 
+    /// The current-register count at which the reading is saturated: the register limit
+    /// (32 767) when `CAL ≥ 2048` (the register spans at most the shunt ADC), else the count the
+    /// shunt ADC's full scale maps to (`32 767 · CAL / 2048`): beyond that the shunt ADC clips
+    /// and the current register stops following the current.
+    pub fn saturation_counts(&self) -> i16 {
+        let counts = 32_767u32 * u32::from(self.register.min(2048)) / 2048;
+        counts.min(32_767) as i16
+    }
+
+    /// Whether a current-register value is at (or beyond) [`saturation_counts`](Self::saturation_counts)
+    /// in either direction: the true current may be anything larger, so a monitor that reads
+    /// this must be treated as over-current, not as the value read.
+    pub fn is_saturated(&self, raw: i16) -> bool {
+        i32::from(raw).abs() >= i32::from(self.saturation_counts())
+    }
+
+    /// The largest |current| the current register can report before it saturates (A):
+    /// [`saturation_counts`](Self::saturation_counts) × current LSB, at most
+    /// [`max_measurable_current`](Self::max_measurable_current). An over-current trip must lie
+    /// below it, or a saturated monitor hides the over-current.
+    pub fn full_scale_current(&self) -> f32 {
+        f32::from(self.saturation_counts()) * self.current_lsb
+    }
+
     /// Converts a current-register value to A.
     pub fn current(&self, raw: i16) -> f32 {
         f32::from(raw) * self.current_lsb
@@ -458,6 +482,26 @@ impl<I2C: I2c> Ina226<I2C> {
         self.write_register(register::CALIBRATION, calibration.register_value())?;
         self.calibration = Some(calibration);
         Ok(())
+    }
+
+    /// Reads the calibration register back.
+    ///
+    /// # Errors
+    /// [`Error::I2c`].
+    pub fn calibration_register(&mut self) -> Result<u16, Error<I2C::Error>> {
+        self.read_register(register::CALIBRATION)
+    }
+
+    /// Whether the calibration register still holds the calibration last written. An INA226
+    /// that reset (supply dip, brown-out) reads CAL = 0 and then reports 0 A whatever flows, so
+    /// a current reading alone cannot tell a reset part from an idle coil.
+    ///
+    /// # Errors
+    /// [`Error::NotCalibrated`] (no bus traffic) if no calibration was written, or
+    /// [`Error::I2c`].
+    pub fn calibration_intact(&mut self) -> Result<bool, Error<I2C::Error>> {
+        let cal = self.calibration.ok_or(Error::NotCalibrated)?;
+        Ok(self.calibration_register()? == cal.register_value())
     }
 
     /// Bus voltage (V, 1.25 mV resolution, 0..=40.96 V).
