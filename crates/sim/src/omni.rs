@@ -15,8 +15,8 @@
 //!   field (`C·I` from the *actual* coil currents, plus optionally the moment the tool induces in
 //!   the iron) and the Earth field, through per-sensor gain and offset errors and noise,
 //!   quantised to the range in its CTRL_REG2 and clipped at full scale (INT_SRC.MROI). The
-//!   firmware reads them over SPI at its own schedule (`max(1 ms, ⌊10⁶/rate⌋ µs)`, as the Teensy
-//!   binary), so a read between two conversions is stale, as on the board.
+//!   firmware polls them over SPI at twice the data rate (`max(0.5 ms, ⌊10⁶/(2·rate)⌋ µs)`, as
+//!   the Teensy binary) and emits a frame once every sensor has a new sample, as on the board.
 //! * **Tool**: a pose you set (or script) between steps ([`VirtualOmni::set_tool`], the
 //!   default), or held by a mass-spring-damper hand that the coils' force pushes
 //!   ([`VirtualOmni::attach_hand`], [`OmniHand`]).
@@ -82,6 +82,10 @@ pub struct OmniSimConfig {
     pub shunt_ohms: f64,
     /// The firmware's current-loop configuration.
     pub firmware: OmniLoopConfig,
+    /// The DIR polarity the firmware's bridges are built with ([`omni_board::DIR_POLARITY`],
+    /// right for the simulated Pololu G2; the other one drives every current against its
+    /// shunt's sign).
+    pub dir_polarity: DirPolarity,
     /// Noise seed.
     pub seed: u64,
 }
@@ -112,6 +116,7 @@ impl OmniSimConfig {
             tool_moment: 1.2797,
             shunt_ohms: f64::from(omni_board::SHUNT_OHMS),
             firmware: OmniLoopConfig::omni_v2(),
+            dir_polarity: omni_board::DIR_POLARITY,
             seed: 1,
         }
     }
@@ -346,7 +351,7 @@ impl VirtualOmni {
             HBridge::new(
                 PwmModel::new(PWM_COUNTS),
                 PinModel::default(),
-                DirPolarity::PositiveIsHigh,
+                config.dir_polarity,
             )
         });
         let calibration = Calibration::new(omni_board::SHUNT_OHMS, omni_board::MAX_CURRENT)
@@ -532,7 +537,9 @@ impl VirtualOmni {
         let coils = &self.app.hardware_mut().1;
         for k in 0..COIL_COUNT {
             self.world.duty[k] = coils.bridge(k).map_or(0.0, |b| {
-                let sign = if b.dir().is_high() { 1.0 } else { -1.0 };
+                // The Pololu G2 18v17: DIR low drives current from OUTA to OUTB, i.e. through
+                // the shunt (IN+ on the OUTA side) in its positive direction.
+                let sign = if b.dir().is_high() { -1.0 } else { 1.0 };
                 sign * b.pwm().fraction()
             });
         }
@@ -545,8 +552,8 @@ impl VirtualOmni {
             protocol::DeviceConfig::Omni(o) => o.mag_data_rate.hz(),
             protocol::DeviceConfig::MagPen(_) => 155.0,
         };
-        // As the Teensy binary schedules its sensor task.
-        self.next_read_us = t + ((1e6 / hz) as u64).max(1_000);
+        // As the Teensy binary schedules its sensor task: polls at twice the data rate.
+        self.next_read_us = t + ((1e6 / (2.0 * hz)) as u64).max(500);
     }
 
     fn hand_step(&mut self) {

@@ -341,6 +341,26 @@ impl Ina226Model {
         let bus_v = bus_voltage + nv * self.rng.normal();
         self.bus = (bus_v / bus_lsb).round().clamp(0.0, 32767.0) as u16;
         self.mask_enable |= ina226::bits::MASK_CVRF;
+        // The part's math overflow: the current (or power) result beyond its register.
+        let current = i64::from(self.shunt) * i64::from(self.calibration) / 2048;
+        let power = current.abs() * i64::from(self.bus) / 20_000;
+        if current > i64::from(i16::MAX) || current < i64::from(i16::MIN) || power > 0xFFFF {
+            self.mask_enable |= ina226::bits::MASK_OVF;
+        }
+    }
+
+    /// A power-on reset (e.g. a supply dip): every register back to its reset value, so the
+    /// calibration reads 0 and the current register 0 A.
+    pub fn power_cycle(&mut self) {
+        let (address, shunt_ohms, noise, rng, responding) = (
+            self.address,
+            self.shunt_ohms,
+            self.noise,
+            self.rng.clone(),
+            self.responding,
+        );
+        *self = Self::new(address, shunt_ohms, noise, rng);
+        self.responding = responding;
     }
 
     /// A register's contents as a read would return them.
@@ -413,7 +433,10 @@ impl I2c for Ina226Model {
                         *b = value[i % 2];
                     }
                     if self.pointer == ina_reg::MASK_ENABLE {
-                        self.mask_enable &= !ina226::bits::MASK_CVRF;
+                        // Reading Mask/Enable clears CVRF; the model clears OVF with it (the
+                        // datasheet does not say; the firmware copes with either).
+                        self.mask_enable &=
+                            !(ina226::bits::MASK_CVRF | ina226::bits::MASK_OVF);
                     }
                 }
             }

@@ -378,6 +378,14 @@ fn a_range_and_rate_change_over_the_protocol_reach_the_sensor_registers() {
         stale * 100 <= after.len(),
         "{stale} frames with stale sensors"
     );
+    // Polled at 2 kHz on the sensors' own clock: after the rate change settles, no sample is
+    // lost (no overrun bit) and no frame repeats one.
+    let lost = after
+        .iter()
+        .skip(10)
+        .filter(|f| f.overflow.overrun_mask() != 0)
+        .count();
+    assert_eq!(lost, 0, "frames with a lost sample");
     // The same field in counts: 6842 / 1711 = 3.9988 times as many at ±4 G.
     let narrow = mean_counts(&after, 0);
     let axis = wide.iamax();
@@ -482,4 +490,94 @@ fn a_coil_whose_monitor_stops_answering_is_driven_at_zero() {
     host.currents(&mut dev, [4.0, 4.0, 4.0]);
     dev.advance(2_000);
     assert!(dev.truth().duties[1] > 0.1);
+}
+
+/// The faults the device reported so far.
+fn faults(host: &Host) -> Vec<Fault> {
+    host.received
+        .iter()
+        .filter_map(|m| match m {
+            DeviceMessage::Fault(r) => Some(r.fault),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_monitor_that_keeps_failing_is_reported_and_latched_as_a_bus_fault() {
+    use protocol::device::MonitorFaultKind;
+    let mut dev = VirtualOmni::new(OmniSimConfig::omni_v2()).unwrap();
+    let mut host = Host::new();
+    host.hello(&mut dev, PROTOCOL_VERSION);
+    host.currents(&mut dev, [4.0, 4.0, 4.0]);
+    dev.advance(10_000);
+    dev.monitor_model(2).unwrap().set_responding(false);
+    host.currents(&mut dev, [4.0, 4.0, 4.0]);
+    dev.advance(5_000);
+    host.poll(&mut dev);
+    let bus = Fault::CurrentMonitor {
+        coil: 2,
+        kind: MonitorFaultKind::Bus,
+    };
+    assert_eq!(faults(&host), vec![bus]);
+    assert_eq!(dev.truth().duties, [0.0; 3], "latched: every coil off");
+    // The part comes back; ClearFault re-initialises it and the coils run again.
+    dev.monitor_model(2).unwrap().set_responding(true);
+    host.send(&mut dev, &HostMessage::ClearFault);
+    host.currents(&mut dev, [4.0, 4.0, 4.0]);
+    dev.advance(10_000);
+    assert!(dev.truth().duties.iter().all(|d| *d > 0.1));
+}
+
+#[test]
+fn a_monitor_that_resets_is_reported_as_calibration_lost() {
+    use protocol::device::MonitorFaultKind;
+    let mut dev = VirtualOmni::new(OmniSimConfig::omni_v2()).unwrap();
+    let mut host = Host::new();
+    host.hello(&mut dev, PROTOCOL_VERSION);
+    for _ in 0..3 {
+        host.currents(&mut dev, [4.0, 4.0, 4.0]);
+        dev.advance(10_000);
+    }
+    // A supply dip resets coil 1's INA226: it reads 0 A from now on.
+    dev.monitor_model(1).unwrap().power_cycle();
+    host.currents(&mut dev, [4.0, 4.0, 4.0]);
+    dev.advance(10_000); // the calibration check comes round within 9 periods
+    host.poll(&mut dev);
+    assert_eq!(
+        faults(&host),
+        vec![Fault::CurrentMonitor {
+            coil: 1,
+            kind: MonitorFaultKind::CalibrationLost
+        }]
+    );
+    assert_eq!(dev.truth().duties, [0.0; 3]);
+    host.send(&mut dev, &HostMessage::ClearFault);
+    host.currents(&mut dev, [4.0, 4.0, 4.0]);
+    dev.advance(10_000);
+    assert!(dev.truth().duties.iter().all(|d| *d > 0.1), "re-initialised");
+}
+
+#[test]
+fn a_dir_polarity_that_does_not_match_the_bridge_is_a_fault_not_a_silent_loss_of_the_thermal_trip()
+{
+    use protocol::device::MonitorFaultKind;
+    let mut config = OmniSimConfig::omni_v2();
+    config.dir_polarity = firmware::drivers::DirPolarity::PositiveIsHigh; // the pre-G2 convention
+    let mut dev = VirtualOmni::new(config).unwrap();
+    let mut host = Host::new();
+    host.hello(&mut dev, PROTOCOL_VERSION);
+    for _ in 0..10 {
+        host.currents(&mut dev, [0.0, 4.0, 0.0]);
+        dev.advance(10_000);
+    }
+    host.poll(&mut dev);
+    assert_eq!(
+        faults(&host),
+        vec![Fault::CurrentMonitor {
+            coil: 1,
+            kind: MonitorFaultKind::CalibrationLost
+        }]
+    );
+    assert!(dev.truth().currents[1].abs() < 0.5, "off again");
 }
