@@ -11,13 +11,13 @@
 //! * `fw_m7_setup() -> u32`: builds both applications, completes the handshake, commands
 //!   4 A per Omni coil, homes the MagPen and starts a move, and runs 300 periods of each so every
 //!   estimator and profile is in its steady state (0 = ok);
-//! * `fw_m7_omni_control() -> u32`: one `OmniApp::control_tick` (3 current reads + 1 bus
-//!   voltage over I²C, trips, resistance estimates, thermal guard, duty law, 3 bridge writes);
+//! * `fw_m7_omni_control() -> u32`: one `OmniApp::control_tick` (3 current reads + 1 housekeeping
+//!   read over I²C, trips, resistance estimates, thermal guard, duty law, 3 bridge writes);
 //! * `fw_m7_omni_sensor() -> u32`: one `OmniApp::sensor_tick` (8 LIS3MDL block reads over SPI,
 //!   one `OmniFrame` encoded into the transmit queue);
 //! * `fw_m7_omni_transmit() -> u32`: the queued bytes out (what the USB task copies);
 //! * `fw_m7_magpen_control() -> u32`: one `MagPenApp::control_tick` during a move (switches,
-//!   stage loop, intensity, one INA226 current + bus read, one `MagPenFrame` encoded);
+//!   stage loop, intensity, one INA226 current + housekeeping read, one `MagPenFrame` encoded);
 //! * `fw_m7_magpen_step() -> u32`: one `MagPenApp::next_step` (the step timer interrupt's
 //!   profile work).
 //!
@@ -42,7 +42,7 @@ use embedded_hal::pwm::{self, SetDutyCycle};
 use embedded_hal::spi::{self, Operation, SpiDevice};
 use firmware::app::{MagPenApp, OmniApp, StageHardware};
 use firmware::drivers::ina226::Calibration;
-use firmware::drivers::{DirPolarity, Direction, HBridge, Ina226};
+use firmware::drivers::{Direction, HBridge, Ina226};
 use firmware::hardware::{CoilMonitor, Coils, Magnetometers, magpen_board, omni_board};
 use firmware::magpen::StageConfig;
 use firmware::omni::OmniLoopConfig;
@@ -106,6 +106,8 @@ struct MonitorBus {
     pointer: u8,
     current: i16,
     bus: u16,
+    /// The calibration register as written (read back by the housekeeping rotation).
+    calibration: u16,
 }
 
 impl i2c::ErrorType for MonitorBus {
@@ -125,12 +127,16 @@ impl I2c for MonitorBus {
                     if let Some(&p) = bytes.first() {
                         self.pointer = p;
                     }
+                    if let [0x05, hi, lo] = bytes[..] {
+                        self.calibration = u16::from_be_bytes([hi, lo]);
+                    }
                 }
                 i2c::Operation::Read(buf) => {
                     let value: u16 = match self.pointer {
                         0x01 => (self.current as u16) / 2,
                         0x02 => self.bus,
                         0x04 => self.current as u16,
+                        0x05 => self.calibration,
                         0xFE => 0x5449,
                         0xFF => 0x2260,
                         _ => 0,
@@ -277,6 +283,7 @@ fn build() -> Option<Bench> {
                 pointer: 0,
                 current,
                 bus: 9_600,
+                calibration: 0,
             },
             0x40,
         )
@@ -285,7 +292,7 @@ fn build() -> Option<Bench> {
         counts: [1_200 + i as i16, -800, 2_500],
     }));
     let bridges =
-        core::array::from_fn(|_| HBridge::new(Pwm(0), Pin(false), DirPolarity::PositiveIsHigh));
+        core::array::from_fn(|_| HBridge::new(Pwm(0), Pin(false), omni_board::DIR_POLARITY));
     let coils = Coils::new(
         core::array::from_fn(monitor),
         bridges,
@@ -310,6 +317,7 @@ fn build() -> Option<Bench> {
                     pointer: 0,
                     current: (1.5 / pen_cal.current_lsb()) as i16,
                     bus: 9_600,
+                    calibration: 0,
                 },
                 magpen_board::MONITOR_ADDRESS,
             ),

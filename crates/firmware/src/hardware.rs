@@ -143,7 +143,11 @@ impl<SPI: SpiDevice> MagnetometerArray for Magnetometers<SPI> {
     /// (or whose read failed) keeps its previous counts and flags. A sensor whose STATUS shows
     /// ZYXOR (it overwrote a sample nobody read) gets its overrun bit in the returned flags;
     /// overrun bits are for this call only, the range-overflow bits are each sensor's last.
-    fn read(&mut self, sensors: u8, counts: &mut [[i16; 3]; MAGNETOMETER_COUNT]) -> (OverflowFlags, u8) {
+    fn read(
+        &mut self,
+        sensors: u8,
+        counts: &mut [[i16; 3]; MAGNETOMETER_COUNT],
+    ) -> (OverflowFlags, u8) {
         let mut fresh = 0;
         let mut flags = OverflowFlags(self.overflow.0 & AXIS_FLAGS);
         for (i, sensor) in self.sensors.iter_mut().enumerate() {

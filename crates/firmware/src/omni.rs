@@ -467,4 +467,51 @@ mod tests {
         );
         assert!(d.iter().all(|x| x.is_finite() && x.abs() <= 1.0));
     }
+
+    #[test]
+    fn a_current_that_keeps_opposing_its_voltage_latches_a_monitor_fault() {
+        let mut lp = OmniLoop::new(OmniLoopConfig::omni_v2()).unwrap();
+        lp.command_currents(0, 1, [0.0, 4.0, 0.0]);
+        let mut t = 0;
+        let mut latched = None;
+        for n in 1..=REVERSED_SIGN_TICKS {
+            t += 1_000;
+            lp.host_message(t);
+            // Coil 1 driven positive, its shunt reads the current negative.
+            let m = [sample(0.0, 0.0), sample(2.6, -4.0), sample(0.0, 0.0)];
+            let (_, f) = lp.tick(t, &m);
+            if f.is_some() {
+                latched = Some((n, f));
+            }
+        }
+        assert_eq!(
+            latched,
+            Some((
+                REVERSED_SIGN_TICKS,
+                Some(Fault::CurrentMonitor {
+                    coil: 1,
+                    kind: MonitorFaultKind::CalibrationLost
+                })
+            ))
+        );
+    }
+
+    #[test]
+    fn a_reversal_transient_and_small_readings_are_not_a_sign_fault() {
+        let mut lp = OmniLoop::new(OmniLoopConfig::omni_v2()).unwrap();
+        lp.command_currents(0, 1, [4.0, 0.0, 0.0]);
+        let mut t = 0;
+        for cycle in 0..20 {
+            // 5 ms of decay against the new voltage after each reversal, then agreement.
+            let v = if cycle % 2 == 0 { 2.6 } else { -2.6 };
+            for n in 0..40 {
+                t += 1_000;
+                lp.host_message(t);
+                let i = if n < 5 { -v / 0.65 } else { v / 0.65 };
+                // Coil 1: below the significance thresholds, opposite signs.
+                let m = [sample(v, i), sample(0.1, -0.5), sample(0.0, 0.0)];
+                assert_eq!(lp.tick(t, &m).1, None, "cycle {cycle}, tick {n}");
+            }
+        }
+    }
 }

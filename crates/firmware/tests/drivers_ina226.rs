@@ -239,3 +239,40 @@ fn bus_errors_propagate() {
     assert_eq!(dev.bus_voltage(), Err(Error::I2c(ErrorKind::Other)));
     i2c.done();
 }
+
+#[test]
+fn calibration_read_back_detects_a_reset_part() {
+    let cal = Calibration::new(0.002, 40.96).unwrap();
+    assert_eq!(cal.register_value(), 2048);
+    let mut i2c = Mock::new(&[
+        T::write(ADDR, vec![0x05, 0x08, 0x00]),
+        reg(0x05, 2048),
+        reg(0x05, 0), // the part reset: CAL back to 0
+    ]);
+    let mut dev = Ina226::new(i2c.clone(), ADDR);
+    assert_eq!(dev.calibration_intact(), Err(Error::NotCalibrated));
+    dev.set_calibration(cal).unwrap();
+    assert_eq!(dev.calibration_intact(), Ok(true));
+    assert_eq!(dev.calibration_intact(), Ok(false));
+    i2c.done();
+}
+
+#[test]
+fn saturation_is_where_the_current_register_or_the_shunt_adc_clips() {
+    // CAL 2048: the current register is the shunt register, both clip at 32 767.
+    let full = Calibration::new(0.002, 40.96).unwrap();
+    assert_eq!(full.saturation_counts(), 32_767);
+    assert!(full.is_saturated(32_767) && full.is_saturated(-32_768) && full.is_saturated(-32_767));
+    assert!(!full.is_saturated(32_766));
+    assert!((full.full_scale_current() - 40.96).abs() < 0.01);
+    // 20 A span (CAL 4194): the register clips at 20 A though the shunt ADC spans 40.96 A.
+    let narrow = Calibration::new(0.002, 20.0).unwrap();
+    assert_eq!(narrow.saturation_counts(), 32_767);
+    assert!((narrow.full_scale_current() - 20.0).abs() < 0.01);
+    // CAL < 2048 (a coarse 2 mA LSB): the shunt ADC clips first, at 32 767 · CAL / 2048.
+    let coarse = Calibration::with_current_lsb(0.002, 0.002).unwrap();
+    assert_eq!(coarse.register_value(), 1280);
+    assert_eq!(coarse.saturation_counts(), 20_479);
+    assert!(coarse.is_saturated(20_479) && !coarse.is_saturated(20_000));
+    assert!((coarse.full_scale_current() - 40.96).abs() < 0.01);
+}

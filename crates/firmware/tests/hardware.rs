@@ -443,7 +443,11 @@ fn a_calibration_that_reads_back_wrong_is_calibration_lost() {
             coil: 1,
             kind: MonitorFaultKind::CalibrationLost,
         });
-        assert_eq!(coils.fault(1), if slot >= 4 { lost } else { None }, "{slot}");
+        assert_eq!(
+            coils.fault(1),
+            if slot >= 4 { lost } else { None },
+            "{slot}"
+        );
     }
     assert!(coils.measure()[1].current.is_nan(), "no longer read");
     // ClearFault writes the calibration again.

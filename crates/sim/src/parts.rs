@@ -435,8 +435,7 @@ impl I2c for Ina226Model {
                     if self.pointer == ina_reg::MASK_ENABLE {
                         // Reading Mask/Enable clears CVRF; the model clears OVF with it (the
                         // datasheet does not say; the firmware copes with either).
-                        self.mask_enable &=
-                            !(ina226::bits::MASK_CVRF | ina226::bits::MASK_OVF);
+                        self.mask_enable &= !(ina226::bits::MASK_CVRF | ina226::bits::MASK_OVF);
                     }
                 }
             }

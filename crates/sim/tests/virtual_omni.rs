@@ -555,7 +555,10 @@ fn a_monitor_that_resets_is_reported_as_calibration_lost() {
     host.send(&mut dev, &HostMessage::ClearFault);
     host.currents(&mut dev, [4.0, 4.0, 4.0]);
     dev.advance(10_000);
-    assert!(dev.truth().duties.iter().all(|d| *d > 0.1), "re-initialised");
+    assert!(
+        dev.truth().duties.iter().all(|d| *d > 0.1),
+        "re-initialised"
+    );
 }
 
 #[test]
