@@ -7,9 +7,10 @@
 //! |---|---|---|
 //! | [`chip`] | clocks and power, OCOTP unique ID, GPIO outputs, GPT1 for the RTIC monotonic | both |
 //! | [`usb`] | the USB CDC-ACM serial link to the host, serving either application | both |
+//! | [`i2c`] | LPI2C pin-low timeout and bounded waits, so a stuck bus fails instead of hanging | `omni` |
 //! | [`pwm`] | FlexPWM as an embedded-hal `SetDutyCycle`, and the panic path's raw "all low" | both |
 //! | [`watchdog`] | RTWDOG at 50 ms (WDOG1 at 0.5 s as the fallback), fed by the control task | both |
-//! | [`panic`](mod@panic) | the panic path: interrupts masked, outputs off, wait for the watchdog reset | both |
+//! | [`panic`](mod@panic) | the panic and CPU-fault path: interrupts masked, outputs off, wait for the watchdog reset | both |
 //! | [`version`] | the firmware version of the `DeviceHello`, from Cargo.toml | both |
 //! | [`omni_board`] | Omni pin map and bring-up: eight LIS3MDL on LPSPI4, three INA226 on LPI2C1, three H-bridges | `omni` |
 //! | [`magpen_board`] | MagPen pin map and bring-up: home switches, electromagnet, its INA226, `StageHardware` | `magpen` |
@@ -28,6 +29,8 @@
 
 #[cfg(target_os = "none")]
 pub mod chip;
+#[cfg(target_os = "none")]
+pub mod i2c;
 #[cfg(target_os = "none")]
 pub mod magpen_board;
 #[cfg(target_os = "none")]

@@ -12,23 +12,27 @@
 //! | 2 / 3 | coil x: PWM / DIR | FlexPWM4 SM2 A / GPIO |
 //! | 4 / 5 | coil y: PWM / DIR | FlexPWM2 SM0 A / GPIO |
 //! | 8 / 7 | coil z: PWM / DIR | FlexPWM1 SM3 A / GPIO |
+//! | 20 / 21 / 22 | FLT of the coil x / y / z bridge (active low, open drain) | GPIO input, 22 kΩ pull-up |
 //!
-//! INA226 addresses: coil x 0x40 (A1 = A0 = GND), y 0x41 (A0 = VS), z 0x44 (A1 = VS).
+//! INA226 addresses: coil x 0x40 (A1 = A0 = GND), y 0x41 (A0 = VS), z 0x44 (A1 = VS). LPI2C1
+//! runs with a pin-low timeout and bounded waits ([`crate::i2c`]), so a stuck bus makes the
+//! monitors fail (reported as `Fault::CurrentMonitor`) instead of hanging the bring-up.
 
 use embedded_hal::spi::SpiBus;
 use embedded_hal_bus::i2c::AtomicDevice as I2cDevice;
 use embedded_hal_bus::spi::{AtomicDevice as SpiDevice, NoDelay};
 use embedded_hal_bus::util::AtomicCell;
 use firmware::drivers::ina226::Calibration;
-use firmware::drivers::{DirPolarity, HBridge, Ina226};
+use firmware::drivers::{HBridge, Ina226};
 use firmware::hardware;
-use teensy4_bsp::board::{self, Lpi2c, Lpi2cClockSpeed, Lpspi, LpspiPins};
-use teensy4_bsp::hal::gpio::{Output, Port};
-use teensy4_bsp::hal::iomuxc;
+use teensy4_bsp::board::{self, Lpi2cClockSpeed, Lpspi, LpspiPins};
+use teensy4_bsp::hal::gpio::{Input, Output, Port};
+use teensy4_bsp::hal::iomuxc::{self, Config, Hysteresis, PullKeeper};
 use teensy4_bsp::hal::lpspi::MODE_3;
 use teensy4_bsp::{pins, ral, usbd};
 
 use crate::chip::{self, output};
+use crate::i2c::BoundedLpi2c;
 use crate::pwm::{self, FlexPwmOutput};
 
 /// The FlexPWM modules that drive the coil bridges (pins 8, 4, 2).
@@ -47,20 +51,34 @@ pub const SPI_HZ: u32 = 8_000_000;
 pub const I2C_SPEED: Lpi2cClockSpeed = Lpi2cClockSpeed::KHz400;
 /// H-bridge PWM frequency (above hearing; check the bridge's maximum PWM frequency).
 pub const PWM_HZ: u32 = 20_000;
+/// DIR level for positive duty (current out of OUTA, positive through the shunt): the
+/// library's, which the virtual Omni's bridge model shares — `DirPolarity::PositiveIsLow` for
+/// the Pololu G2 18v17 (DIR low: OUTA → OUTB), see `crates/firmware/BOARD.md`.
+pub use firmware::hardware::omni_board::DIR_POLARITY;
 pub use firmware::hardware::omni_board::{
     MAX_CURRENT, MONITOR_ADDRESSES, MONITOR_CONFIG, SHUNT_OHMS,
 };
-/// DIR level for positive current along each coil's axis.
-pub const DIR_POLARITY: DirPolarity = DirPolarity::PositiveIsHigh;
+
+/// I²C pads (SDA, SCL): the i.MX RT's strongest pull-up, 22 kΩ, as a fallback only — it keeps
+/// a bus without its external pull-ups from floating (so transfers fail and are reported
+/// instead of reading noise), but is far too weak for 400 kHz edges: BOARD.md's external
+/// 2.2 kΩ stay required. The HAL adds open drain on top (a modify, keeping this).
+const I2C_PAD: Config = Config::modify().set_pull_keeper(Some(PullKeeper::Pullup22k));
+
+/// Bridge fault inputs (the Pololu G2's FLT, open drain, low = fault): 22 kΩ pull-up,
+/// Schmitt trigger.
+const FLT_PAD: Config = Config::zero()
+    .set_pull_keeper(Some(PullKeeper::Pullup22k))
+    .set_hysteresis(Hysteresis::Enabled);
 
 /// One magnetometer's SPI device: the shared LPSPI4 and its chip select.
 pub type MagSpi = SpiDevice<'static, Lpspi, Output, NoDelay>;
-/// One current monitor's I²C device on the shared LPI2C1.
-pub type MonitorI2c = I2cDevice<'static, Lpi2c>;
+/// One current monitor's I²C device on the shared LPI2C1 (bounded waits).
+pub type MonitorI2c = I2cDevice<'static, BoundedLpi2c>;
 /// The eight LIS3MDL on LPSPI4.
 pub type Magnetometers = hardware::Magnetometers<MagSpi>;
-/// The three coils: INA226 on LPI2C1, H-bridges on FlexPWM + GPIO.
-pub type Coils = hardware::Coils<MonitorI2c, FlexPwmOutput, Output>;
+/// The three coils: INA226 on LPI2C1, H-bridges on FlexPWM + GPIO, their FLT on GPIO inputs.
+pub type Coils = hardware::Coils<MonitorI2c, FlexPwmOutput, Output, Input>;
 
 /// Static storage for the shared buses (lives in RTIC `init` locals). `AtomicCell` sharing is
 /// free of critical sections and `Send`; every device is used from priority 1 only, so the
@@ -69,7 +87,7 @@ pub struct BusStorage {
     /// LPSPI4, shared by the eight magnetometers.
     pub spi: Option<AtomicCell<Lpspi>>,
     /// LPI2C1, shared by the three current monitors.
-    pub i2c: Option<AtomicCell<Lpi2c>>,
+    pub i2c: Option<AtomicCell<BoundedLpi2c>>,
 }
 
 impl Default for BusStorage {
@@ -88,11 +106,24 @@ impl BusStorage {
     }
 }
 
+/// Makes `pad` a bridge fault input of `port` ([`FLT_PAD`]); panics on a pin-map error.
+#[allow(clippy::panic, reason = "a wrong pin map must stop the bring-up")]
+fn fault_input<P, const N: u8>(port: &mut Port, mut pad: P) -> Input
+where
+    P: iomuxc::gpio::Pin<N>,
+{
+    iomuxc::configure(&mut pad, FLT_PAD);
+    let Ok(input) = port.input(pad) else {
+        panic!("pin map: pin is not on this GPIO port");
+    };
+    input
+}
+
 /// Everything [`bring_up`] prepares.
 pub struct Board {
     /// The magnetometer array, not yet configured (`OmniApp::new` configures it).
     pub mags: Magnetometers,
-    /// Coil monitors (initialised) and H-bridges (off).
+    /// Coil monitors (initialised, or out of service with their fault) and H-bridges (off).
     pub coils: Coils,
     /// USB1 register blocks for the CDC link.
     pub usb: usbd::Instances<1>,
@@ -153,8 +184,13 @@ pub fn bring_up(mut inst: ral::Instances, buses: &'static mut BusStorage) -> Boa
         device
     }));
 
-    let i2c = board::lpi2c(inst.LPI2C1, pins.p19, pins.p18, I2C_SPEED);
-    let i2c: &'static AtomicCell<Lpi2c> = buses.i2c.insert(AtomicCell::new(i2c));
+    let (mut scl, mut sda) = (pins.p19, pins.p18);
+    iomuxc::configure(&mut scl, I2C_PAD);
+    iomuxc::configure(&mut sda, I2C_PAD);
+    let mut i2c = board::lpi2c(inst.LPI2C1, scl, sda, I2C_SPEED);
+    crate::i2c::configure_timeouts(&mut i2c, I2C_SPEED);
+    let i2c: &'static AtomicCell<BoundedLpi2c> =
+        buses.i2c.insert(AtomicCell::new(BoundedLpi2c::new(i2c)));
     let calibration = match Calibration::new(SHUNT_OHMS, MAX_CURRENT) {
         Ok(c) => c,
         Err(_) => panic!("SHUNT_OHMS / MAX_CURRENT give no valid INA226 calibration"),
@@ -178,8 +214,14 @@ pub fn bring_up(mut inst: ral::Instances, buses: &'static mut BusStorage) -> Boa
             DIR_POLARITY,
         ),
     ];
-    // Bridges off, monitors initialised, one bus voltage each.
-    let coils = Coils::new(monitors, bridges, MONITOR_CONFIG, calibration);
+    let faults = [
+        fault_input(&mut gpio1, pins.p20),
+        fault_input(&mut gpio1, pins.p21),
+        fault_input(&mut gpio1, pins.p22),
+    ];
+    // Bridges off, monitors initialised (a failed one is out of service and reported after
+    // the handshake; bring-up carries on), one bus voltage each.
+    let coils = Coils::with_fault_inputs(monitors, bridges, faults, MONITOR_CONFIG, calibration);
 
     let gpt1 = inst.GPT1;
     chip::prepare_gpt1(&gpt1);

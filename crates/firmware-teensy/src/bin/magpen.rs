@@ -38,6 +38,10 @@ fn panic(_: &core::panic::PanicInfo) -> ! {
     firmware_teensy::panic::halt(firmware_teensy::magpen_board::force_outputs_off)
 }
 
+// CPU faults and unhandled exceptions/interrupts: the same path (see the macro).
+#[cfg(target_os = "none")]
+firmware_teensy::fault_handlers!(firmware_teensy::magpen_board::force_outputs_off);
+
 #[cfg(target_os = "none")]
 #[rtic::app(device = teensy4_bsp, peripherals = true, dispatchers = [KPP])]
 mod app {

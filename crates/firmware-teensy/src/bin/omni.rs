@@ -4,7 +4,7 @@
 //! | task | when | does |
 //! |---|---|---|
 //! | `control` | every `OmniLoopConfig::period_us` (1 ms) | `OmniApp::control_tick` with the DWT cycles of the previous tick |
-//! | `sensors` | at the configured magnetometer data rate | `OmniApp::sensor_tick` (all eight LIS3MDL) |
+//! | `sensors` | at twice the configured magnetometer data rate | `OmniApp::sensor_tick` (the LIS3MDL without a new sample yet; a frame once all have one) |
 //! | `usb` | USB interrupt, and pended after every tick | host bytes → `OmniApp::receive`, `OmniApp::transmit` → host |
 //!
 //! All three run at priority 1, so they never preempt one another and the application is
@@ -13,8 +13,9 @@
 //! are shared with the `magpen` binary (the other modules of [`firmware_teensy`]); wiring and
 //! flashing: `crates/firmware/BOARD.md`.
 //!
-//! Faults: the panic handler ([`firmware_teensy::panic::halt`]) masks the coil PWM outputs
-//! to 0 first, and the hardware watchdog (fed by `control` only, 50 ms) resets a chip whose
+//! Faults: the panic handler and the CPU-fault handlers (HardFault, MemManage, BusFault,
+//! UsageFault, unhandled exceptions and interrupts; [`firmware_teensy::panic::halt`]) mask
+//! the coil PWM outputs to 0 first, and the hardware watchdog (fed by `control` only, 50 ms) resets a chip whose
 //! control loop hangs; after a reset the PWM is off (`crates/firmware/BOARD.md`, "Faults").
 //!
 //! On the host this binary is a stub that says where it runs and exits with status 2 (the MCU
@@ -38,6 +39,10 @@ fn main() {
 fn panic(_: &core::panic::PanicInfo) -> ! {
     firmware_teensy::panic::halt(firmware_teensy::omni_board::force_outputs_off)
 }
+
+// CPU faults and unhandled exceptions/interrupts: the same path (see the macro).
+#[cfg(target_os = "none")]
+firmware_teensy::fault_handlers!(firmware_teensy::omni_board::force_outputs_off);
 
 #[cfg(target_os = "none")]
 #[rtic::app(device = teensy4_bsp, peripherals = true, dispatchers = [KPP])]
@@ -161,7 +166,10 @@ mod app {
         }
     }
 
-    /// The magnetometers: one `sensor_tick` per sample period of the configured data rate.
+    /// The magnetometers: one `sensor_tick` per half sample period of the configured data
+    /// rate. The LIS3MDL convert on their own clocks; polling at twice their rate catches each
+    /// sample within half a period of its conversion and never beats with it (at 1 kHz a 1 ms
+    /// poll would), and the application emits a frame once every sensor has a new one.
     #[task(priority = 1, shared = [omni])]
     async fn sensors(mut cx: sensors::Context) {
         let mut next = Mono::now();
@@ -170,8 +178,8 @@ mod app {
                 DeviceConfig::Omni(c) => c.mag_data_rate.hz(),
                 DeviceConfig::MagPen(_) => 155.0,
             });
-            // ≥ 1 ms: 1 kHz is the fastest LIS3MDL rate.
-            let period_us = ((1e6 / hz) as u64).max(1_000);
+            // ≥ 0.5 ms: 1 kHz is the fastest LIS3MDL rate.
+            let period_us = ((1e6 / (2.0 * hz)) as u64).max(500);
             next += period_us.micros();
             let now = Mono::now();
             if next < now {
