@@ -28,6 +28,10 @@ use teensy4_bsp::ral;
 /// 600 MHz, ≈ 40 bit times at 400 kHz, ample for the STOP after a NACK).
 pub const IDLE_WAIT_CYCLES: u32 = 60_000;
 
+/// Backstop for the idle wait, in status polls (each an MSR read over the peripheral bus,
+/// tens of ns): a few ms at most even if the cycle counter were not running.
+const IDLE_WAIT_POLLS: u32 = 100_000;
+
 /// Pin-low timeout (µs): SCL or SDA low for longer than this is a stuck bus. The longest
 /// legitimate low level is SDA across a zero byte and its ACK (9 bit times, 22.5 µs at
 /// 400 kHz); the INA226 does not stretch the clock.
@@ -97,9 +101,10 @@ impl BoundedLpi2c {
 
     /// Waits, at most [`IDLE_WAIT_CYCLES`] (DWT cycle counter, enabled by the binaries before
     /// bring-up), for the bus to be free of other traffic.
+    /// A second bound, on the polls themselves, holds should the cycle counter not run.
     fn wait_for_idle(&self) -> Result<(), Error> {
         let start = cortex_m::peripheral::DWT::cycle_count();
-        loop {
+        for _ in 0..IDLE_WAIT_POLLS {
             let status = self.i2c.controller_status();
             let busy = status.contains(ControllerStatus::BUS_BUSY)
                 && !status.contains(ControllerStatus::CONTROLLER_BUSY);
@@ -107,9 +112,10 @@ impl BoundedLpi2c {
                 return Ok(());
             }
             if cortex_m::peripheral::DWT::cycle_count().wrapping_sub(start) > IDLE_WAIT_CYCLES {
-                return Err(Error::BusBusy);
+                break;
             }
         }
+        Err(Error::BusBusy)
     }
 }
 
