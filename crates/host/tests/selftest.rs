@@ -113,7 +113,10 @@ fn a_stuck_i2c_bus_fails_every_monitor_and_leaves_the_coils_undriven() {
         .filter(|f| f.0.starts_with("current monitor"))
         .collect();
     assert_eq!(monitors.len(), 3, "{failed:?}");
-    assert!(monitors.iter().all(|f| f.2.contains("SDA/SCL")), "{failed:?}");
+    assert!(
+        monitors.iter().all(|f| f.2.contains("SDA/SCL")),
+        "{failed:?}"
+    );
     assert!(
         failed
             .iter()

@@ -129,7 +129,11 @@ fn devices_shows_the_identity_of_a_virtual_board() {
     assert_eq!(port["board"]["kind"], "Omni", "{v}");
     assert_eq!(port["board"]["simulated"], true);
     assert_eq!(port["board"]["hardware_revision"], 2);
-    assert_eq!(port["board"]["protocol"], "1.0");
+    let ours = protocol::PROTOCOL_VERSION;
+    assert_eq!(
+        port["board"]["protocol"],
+        format!("{}.{}", ours.major, ours.minor)
+    );
     // Text: one line per port; a board serves one host after another.
     let out = haptics()
         .args(["devices", "--timeout", "5", &board.path])
@@ -212,8 +216,11 @@ fn a_board_of_another_protocol_major_is_refused_naming_both_versions() {
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("the board speaks protocol 2.1, this host speaks 1.0")
-            && err.contains("bash scripts/build-firmware"),
+        err.contains(&format!(
+            "the board speaks protocol 2.1, this host speaks {}.{}",
+            protocol::PROTOCOL_VERSION.major,
+            protocol::PROTOCOL_VERSION.minor
+        )) && err.contains("bash scripts/build-firmware"),
         "{err}"
     );
     let mut link = SerialLink::open(&board.path).unwrap();

@@ -149,7 +149,10 @@ pub struct CoilSample {
 pub struct OmniFrame {
     /// Sensor frame counter.
     pub seq: u32,
-    /// When the magnetometer read started (µs since boot).
+    /// When the poll that completed the frame started (µs since boot). The firmware polls at
+    /// twice the data rate and sends a frame once every present sensor has a new sample, so
+    /// each sample in it was converted at most 1.5 sample periods before this time (9.7 ms at
+    /// 155 Hz, 1.5 ms at 1 kHz).
     pub timestamp_us: u64,
     /// Raw outputs of magnetometer `i`, axes x, y, z of the sensor's own frame, in counts.
     /// [`MagRange::to_tesla`] with [`range`](Self::range) converts them to tesla.
@@ -215,6 +218,11 @@ pub enum MonitorFaultKind {
     /// The calibration register no longer holds what the firmware wrote: the part reset
     /// (a supply dip), so its current register reads 0 A whatever flows.
     CalibrationLost,
+    /// The measured current kept the opposite sign of the applied voltage: the DIR polarity
+    /// does not match the H-bridge (or the shunt is wired the other way round). The
+    /// resistance estimate, and with it the drift compensation and the over-temperature trip,
+    /// would silently stop working.
+    SignReversed,
 }
 
 /// A fault. Every fault turns all actuators off and stays latched until
@@ -287,6 +295,7 @@ impl core::fmt::Display for MonitorFaultKind {
             Self::Bus => "I²C transfer failed or timed out",
             Self::WrongIdentity => "the part is not an INA226",
             Self::CalibrationLost => "calibration lost (the INA226 reset)",
+            Self::SignReversed => "current sign opposite to the drive (DIR polarity or shunt)",
         })
     }
 }

@@ -5,7 +5,7 @@
 //!
 //! | `--sim-fault` | [`SimFault`] | what the virtual Omni does |
 //! |---|---|---|
-//! | `reversed-dir` | [`ReversedDir`](SimFault::ReversedDir) | every H-bridge drives the coil opposite to the firmware's DIR polarity (a driver of the other DIR convention) |
+//! | `reversed-dir` | [`ReversedDir`](SimFault::ReversedDir) | the firmware's bridges are built with the other DIR polarity than the simulated Pololu G2 needs ([`OmniSimConfig::dir_polarity`](crate::OmniSimConfig::dir_polarity)): every current runs against its duty |
 //! | `missing-sensor=N` | [`MissingSensor`](SimFault::MissingSensor) | magnetometer N does not answer (its MISO reads 0x00) |
 //! | `stuck-sensor=N` | [`StuckSensor`](SimFault::StuckSensor) | magnetometer N answers but stops converting (no new sample after boot) |
 //! | `stuck-i2c` | [`StuckI2c`](SimFault::StuckI2c) | the current monitors' I²C bus is held low from power-up: every transfer fails |
@@ -14,6 +14,7 @@
 use std::fmt;
 use std::str::FromStr;
 
+use firmware::drivers::DirPolarity;
 use protocol::{COIL_COUNT, MAGNETOMETER_COUNT};
 
 /// When an injected [`SimFault::MonitorReset`] happens (µs after power-up): after a host's
@@ -38,11 +39,10 @@ pub enum SimFault {
     },
 }
 
-/// The faults one virtual Omni is built with (none by default).
+/// The faults one virtual Omni is built with besides those its configuration says already
+/// (the DIR polarity, each sensor's WHO_AM_I); none by default.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct OmniFaults {
-    /// [`SimFault::ReversedDir`].
-    pub reversed_dir: bool,
     /// Bit `i`: magnetometer `i` stopped converting ([`SimFault::StuckSensor`]).
     pub stuck_sensors: u8,
     /// [`SimFault::StuckI2c`].
@@ -110,7 +110,12 @@ impl SimFault {
     pub fn apply(self, config: &mut crate::OmniSimConfig) {
         let faults = &mut config.faults;
         match self {
-            Self::ReversedDir => faults.reversed_dir = true,
+            Self::ReversedDir => {
+                config.dir_polarity = match firmware::hardware::omni_board::DIR_POLARITY {
+                    DirPolarity::PositiveIsHigh => DirPolarity::PositiveIsLow,
+                    DirPolarity::PositiveIsLow => DirPolarity::PositiveIsHigh,
+                };
+            }
             // An ID byte of 0x00 is what a MISO line nobody drives reads (pulled low).
             Self::MissingSensor(n) => config.sensor_who_am_i[n % MAGNETOMETER_COUNT] = 0x00,
             Self::StuckSensor(n) => faults.stuck_sensors |= 1 << (n % MAGNETOMETER_COUNT),

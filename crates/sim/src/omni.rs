@@ -15,8 +15,8 @@
 //!   field (`C·I` from the *actual* coil currents, plus optionally the moment the tool induces in
 //!   the iron) and the Earth field, through per-sensor gain and offset errors and noise,
 //!   quantised to the range in its CTRL_REG2 and clipped at full scale (INT_SRC.MROI). The
-//!   firmware reads them over SPI at its own schedule (`max(1 ms, ⌊10⁶/rate⌋ µs)`, as the Teensy
-//!   binary), so a read between two conversions is stale, as on the board.
+//!   firmware polls them over SPI at twice the data rate (`max(0.5 ms, ⌊10⁶/(2·rate)⌋ µs)`, as
+//!   the Teensy binary) and emits a frame once every sensor has a new sample, as on the board.
 //! * **Tool**: a pose you set (or script) between steps ([`VirtualOmni::set_tool`], the
 //!   default), or held by a mass-spring-damper hand that the coils' force pushes
 //!   ([`VirtualOmni::attach_hand`], [`OmniHand`]).
@@ -26,7 +26,7 @@
 //! [`VirtualOmni::truth`], never on the byte stream.
 
 use firmware::drivers::ina226::Calibration;
-use firmware::drivers::{DirPolarity, Direction, HBridge, Ina226};
+use firmware::drivers::{DirPolarity, HBridge, Ina226};
 use firmware::hardware::{self, omni_board};
 use firmware::omni::{ConfigError, OmniLoopConfig};
 use magnetics::coil::{CoilParams, CoilThermal};
@@ -83,6 +83,10 @@ pub struct OmniSimConfig {
     pub shunt_ohms: f64,
     /// The firmware's current-loop configuration.
     pub firmware: OmniLoopConfig,
+    /// The DIR polarity the firmware's bridges are built with ([`omni_board::DIR_POLARITY`],
+    /// right for the simulated Pololu G2; the other one drives every current against its
+    /// shunt's sign).
+    pub dir_polarity: DirPolarity,
     /// Noise seed.
     pub seed: u64,
     /// Injected hardware faults ([`crate::faults`]); none by default.
@@ -115,6 +119,7 @@ impl OmniSimConfig {
             tool_moment: 1.2797,
             shunt_ohms: f64::from(omni_board::SHUNT_OHMS),
             firmware: OmniLoopConfig::omni_v2(),
+            dir_polarity: omni_board::DIR_POLARITY,
             seed: 1,
             faults: OmniFaults::default(),
         }
@@ -315,8 +320,6 @@ pub struct VirtualOmni {
     next_hand_us: u64,
     /// Per sensor: the data rate it converts at (Hz) and its next conversion (µs).
     conversions: [Option<(f64, f64)>; MAGNETOMETER_COUNT],
-    /// The DIR polarity the firmware's bridges are built with.
-    polarity: DirPolarity,
     faults: OmniFaults,
 }
 
@@ -350,9 +353,12 @@ impl VirtualOmni {
             model.hold_bus_low(config.faults.stuck_i2c);
             Ina226::new(model, address)
         });
-        let polarity = DirPolarity::PositiveIsHigh;
         let bridges = core::array::from_fn(|_| {
-            HBridge::new(PwmModel::new(PWM_COUNTS), PinModel::default(), polarity)
+            HBridge::new(
+                PwmModel::new(PWM_COUNTS),
+                PinModel::default(),
+                config.dir_polarity,
+            )
         });
         let calibration = Calibration::new(omni_board::SHUNT_OHMS, omni_board::MAX_CURRENT)
             .map_err(|_| ConfigError::Limit("shunt calibration"))?;
@@ -394,7 +400,6 @@ impl VirtualOmni {
             next_read_us: period_us,
             next_hand_us: 0,
             conversions: [None; MAGNETOMETER_COUNT],
-            polarity,
             faults: config.faults,
         };
         dev.schedule_conversions();
@@ -552,15 +557,12 @@ impl VirtualOmni {
             }
         }
         self.app.control_tick(t, 0, 0);
-        // The bridge drives positive current when DIR is at the firmware's level for
-        // positive, unless the driver follows the other convention (the injected fault).
-        let positive_level = self.polarity.is_high(Direction::Positive);
-        let reversed = self.faults.reversed_dir;
         let coils = &self.app.hardware_mut().1;
         for k in 0..COIL_COUNT {
             self.world.duty[k] = coils.bridge(k).map_or(0.0, |b| {
-                let positive = (b.dir().is_high() == positive_level) != reversed;
-                let sign = if positive { 1.0 } else { -1.0 };
+                // The Pololu G2 18v17: DIR low drives current from OUTA to OUTB, i.e. through
+                // the shunt (IN+ on the OUTA side) in its positive direction.
+                let sign = if b.dir().is_high() { -1.0 } else { 1.0 };
                 sign * b.pwm().fraction()
             });
         }
@@ -573,8 +575,8 @@ impl VirtualOmni {
             protocol::DeviceConfig::Omni(o) => o.mag_data_rate.hz(),
             protocol::DeviceConfig::MagPen(_) => 155.0,
         };
-        // As the Teensy binary schedules its sensor task.
-        self.next_read_us = t + ((1e6 / hz) as u64).max(1_000);
+        // As the Teensy binary schedules its sensor task: polls at twice the data rate.
+        self.next_read_us = t + ((1e6 / (2.0 * hz)) as u64).max(500);
     }
 
     fn hand_step(&mut self) {

@@ -33,6 +33,11 @@ pub const BACKGROUND_RANGE: (f64, f64) = (10e-6, 300e-6);
 /// Share of frames in which a sensor must deliver a new sample.
 pub const MIN_FRESH_SHARE: f64 = 0.8;
 
+/// What to do about a current whose sign is opposite to the drive.
+const REVERSED_FIX: &str = "set the other DIR polarity (DIR_POLARITY, PositiveIsHigh ↔ \
+     PositiveIsLow, in firmware::hardware::omni_board) for this H-bridge, or turn its shunt round \
+     (IN+ towards OUTA); swapping the coil leads would flip the field, not the sign the shunt reads";
+
 /// Runs every Omni check on a board whose handshake is done.
 pub fn run<L: Link>(probe: &mut Probe<L>) -> Result<Vec<Check>, LinkError> {
     let mut checks = Vec::new();
@@ -209,6 +214,7 @@ fn monitor_fix(kind: MonitorFaultKind) -> &'static str {
             "the INA226 reset while running: check its 3.3 V supply and decoupling, and that \
              the coil supply's ground is joined at one point"
         }
+        MonitorFaultKind::SignReversed => REVERSED_FIX,
     }
 }
 
@@ -337,9 +343,7 @@ fn coil_check<L: Link>(probe: &mut Probe<L>, coil: usize) -> Result<Check, LinkE
         return Ok(Check::fail(
             name,
             format!("{detail}: current sign reversed"),
-            "set the other DIR polarity (DIR_POLARITY, PositiveIsHigh ↔ PositiveIsLow, in \
-             crates/firmware-teensy/src/omni_board.rs) for this H-bridge; swapping the coil \
-             leads instead would flip the field, not the sign the shunt reads",
+            REVERSED_FIX,
         ));
     }
     if i_pos <= 0.0 || i_neg >= 0.0 {
