@@ -16,7 +16,7 @@
 
 use firmware::app::{MagPenApp, StageHardware};
 use firmware::drivers::DirPolarity;
-use firmware::step_timer::{PinAction, StepTimer, StepTiming, not_after};
+use firmware::step_timer::{self, PinAction, StepTimer, StepTiming, not_after};
 use protocol::STAGE_AXES;
 use teensy4_bsp::hal::gpio::Output;
 use teensy4_bsp::hal::gpt::{ClockSource, Gpt, Mode, OutputCompareRegister};
@@ -24,14 +24,15 @@ use teensy4_bsp::ral;
 
 /// Tick rate of the step timer (the 24 MHz crystal, undivided): 41.7 ns resolution.
 pub const TIMER_HZ: u32 = 24_000_000;
-/// STEP high time (ns).
-pub const PULSE_NS: u32 = 3_000;
+/// STEP high time (ns): 5 µs, the DM542-class 2.5 µs minimum plus room for the optocoupler
+/// delay (`firmware::step_timer::OPTO_PULSE_NS` says why).
+pub const PULSE_NS: u32 = step_timer::OPTO_PULSE_NS;
 /// Least STEP low time before the next rising edge (ns).
-pub const MIN_LOW_NS: u32 = 3_000;
+pub const MIN_LOW_NS: u32 = step_timer::OPTO_MIN_LOW_NS;
 /// DIR stays put this long after a STEP falling edge (ns).
-pub const DIR_HOLD_NS: u32 = 5_000;
+pub const DIR_HOLD_NS: u32 = step_timer::OPTO_DIR_HOLD_NS;
 /// DIR is valid this long before a STEP rising edge (ns).
-pub const DIR_SETUP_NS: u32 = 5_000;
+pub const DIR_SETUP_NS: u32 = step_timer::OPTO_DIR_SETUP_NS;
 /// The timing in timer ticks.
 const TIMING: StepTiming =
     StepTiming::from_ns(TIMER_HZ, PULSE_NS, MIN_LOW_NS, DIR_HOLD_NS, DIR_SETUP_NS);

@@ -15,7 +15,10 @@
 //!   profile gives, so interrupt latency does not accumulate: a late edge is late, the next one
 //!   is on time again (as long as the minimum low time allows).
 //! * STEP stays high for [`StepTiming::pulse`] ticks after the edge and low for at least
-//!   [`StepTiming::min_low`] before the next one.
+//!   [`StepTiming::min_low`] before the next one. Latency does not accumulate as long as the
+//!   high time, the low time and the lateness of the rising and falling compares fit within a
+//!   step interval (with [`StepTiming::opto_isolated`] at the MagPen's 40 kHz cruise: 5 + 5 µs
+//!   of 25 µs, so up to 7.5 µs late per compare).
 //! * When the direction changes, DIR changes [`StepTiming::dir_hold`] after the falling edge and
 //!   at least [`StepTiming::dir_setup`] before the next rising edge, so both the hold and the
 //!   setup time are met whichever edge the driver counts. (The profiles reverse at rest, where
@@ -61,6 +64,37 @@ impl StepTiming {
             dir_setup: ns_to_ticks(tick_hz, dir_setup_ns),
             max_interval: 1 << 30,
         }
+    }
+}
+
+/// STEP high time for opto-isolated DM542-class drivers (ns). Their manuals ask for ≥ 2.5 µs,
+/// measured at the driver's input LED; the optocoupler (e.g. a 6N137 or PC817 behind PUL+)
+/// adds its own turn-on/turn-off delay and pulse distortion (up to a few µs for the slow
+/// phototransistor types), and the 5 V buffer and our interrupt latency add a little more. 5 µs
+/// leaves the 2.5 µs minimum a 2× margin for that; at 5 µs high plus 5 µs low the fastest step
+/// rate is 100 kHz, still 2.5× the 40 kHz that 0.5 m/s needs at 80 steps/mm.
+pub const OPTO_PULSE_NS: u32 = 5_000;
+/// Least STEP low time for the same drivers (ns): the same 2.5 µs minimum and optocoupler
+/// delay as [`OPTO_PULSE_NS`] (a slow opto stretches the high phase into the low one).
+pub const OPTO_MIN_LOW_NS: u32 = 5_000;
+/// DIR hold after a STEP falling edge for the same drivers (ns): their manuals ask DIR to lead
+/// the step by ≥ 5 µs; holding as long after the edge covers drivers that count the falling
+/// edge.
+pub const OPTO_DIR_HOLD_NS: u32 = 5_000;
+/// DIR setup before a STEP rising edge for the same drivers (ns): the manuals' ≥ 5 µs.
+pub const OPTO_DIR_SETUP_NS: u32 = 5_000;
+
+impl StepTiming {
+    /// [`OPTO_PULSE_NS`], [`OPTO_MIN_LOW_NS`], [`OPTO_DIR_HOLD_NS`], [`OPTO_DIR_SETUP_NS`] for a
+    /// `tick_hz` timer: the timing the MagPen binary uses for its DM542-class drivers.
+    pub const fn opto_isolated(tick_hz: u32) -> Self {
+        Self::from_ns(
+            tick_hz,
+            OPTO_PULSE_NS,
+            OPTO_MIN_LOW_NS,
+            OPTO_DIR_HOLD_NS,
+            OPTO_DIR_SETUP_NS,
+        )
     }
 }
 
@@ -244,7 +278,7 @@ mod tests {
     use crate::drivers::stepper::{MotionLimits, SoftLimits, TrapezoidalProfile};
 
     const HZ: u32 = 24_000_000;
-    const TIMING: StepTiming = StepTiming::from_ns(HZ, 3_000, 3_000, 5_000, 5_000);
+    const TIMING: StepTiming = StepTiming::opto_isolated(HZ);
 
     #[derive(Clone, Copy, Debug, PartialEq)]
     enum Edge {
@@ -351,11 +385,36 @@ mod tests {
 
     #[test]
     fn ticks_round_up() {
-        assert_eq!(TIMING.pulse, 72);
-        assert_eq!(TIMING.dir_setup, 120);
+        assert_eq!(
+            StepTiming::from_ns(HZ, 3_000, 3_000, 5_000, 5_000).pulse,
+            72
+        );
+        assert_eq!(
+            StepTiming::from_ns(HZ, 3_001, 3_000, 5_000, 5_000).pulse,
+            73
+        );
         assert_eq!(StepTiming::from_ns(HZ, 0, 1, 41, 42).pulse, 1);
         assert_eq!(StepTiming::from_ns(HZ, 0, 1, 41, 42).dir_hold, 1);
         assert_eq!(StepTiming::from_ns(HZ, 0, 1, 41, 42).dir_setup, 2);
+    }
+
+    #[test]
+    fn the_opto_timing_clears_the_dm542_minimum_twice() {
+        // 5 µs at 24 MHz: 120 ticks each, twice the drivers' 2.5 µs (60 ticks).
+        assert_eq!(
+            (
+                TIMING.pulse,
+                TIMING.min_low,
+                TIMING.dir_hold,
+                TIMING.dir_setup
+            ),
+            (120, 120, 120, 120)
+        );
+        let dm542_minimum = StepTiming::from_ns(HZ, 2_500, 2_500, 5_000, 5_000);
+        assert!(TIMING.pulse >= 2 * dm542_minimum.pulse);
+        assert!(TIMING.min_low >= 2 * dm542_minimum.min_low);
+        // Fastest rate (one step per high + low) still above the 40 kHz cruise of 0.5 m/s.
+        assert!(HZ / (TIMING.pulse + TIMING.min_low) >= 2 * 40_000);
     }
 
     #[test]
@@ -389,8 +448,11 @@ mod tests {
     #[test]
     fn late_interrupts_do_not_accumulate() {
         let (on_time, _) = run(&mut profile(4_000), 0, |_| 0);
-        // Every compare serviced up to 10 µs late.
-        let (late, _) = run(&mut profile(4_000), 0, |i| (i as u32 * 7919) % 240);
+        // Every compare serviced up to 7.5 µs late: the most a 40 kHz cruise (25 µs per step)
+        // absorbs with 5 µs high and 5 µs low (rise and fall both late: 5 + 7.5 + 7.5 + 5 ≤
+        // 25). Beyond that the minimum low time delays the next edge and lag can build up
+        // until the profile slows down.
+        let (late, _) = run(&mut profile(4_000), 0, |i| (i as u32 * 7919) % 180);
         let (on_time, late) = (check_timing(&on_time), check_timing(&late));
         assert_eq!(late.len(), 4_000);
         let lag: Vec<u32> = late
@@ -402,7 +464,7 @@ mod tests {
         // At most the first DIR compare's latency (which shifts the schedule once) plus this
         // edge's own: bounded, not the sum over all edges before it.
         let worst = lag.iter().copied().max().unwrap();
-        assert!(worst < 2 * 240, "{worst}");
+        assert!(worst < 2 * 180, "{worst}");
     }
 
     #[test]

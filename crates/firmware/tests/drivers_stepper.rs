@@ -377,6 +377,30 @@ fn stepper_pin_sequence_and_position() {
 }
 
 #[test]
+fn opto_isolated_timing_holds_step_high_for_5_us() {
+    // DM542-class: ≥ 2.5 µs at the input LED plus the optocoupler's delay → 5 µs, and DIR
+    // leads the first step by 5 µs.
+    let step_ex = [PinT::set(State::High), PinT::set(State::Low)];
+    let dir_ex = [PinT::set(State::High)];
+    let delay_ex = [DelayT::delay_ns(5_000), DelayT::delay_ns(5_000)];
+    let mut step = PinMock::new(&step_ex);
+    let mut dir = PinMock::new(&dir_ex);
+    let mut delay = CheckedDelay::new(&delay_ex);
+    let mut s = Stepper::new(
+        step.clone(),
+        dir.clone(),
+        delay.clone(),
+        DirPolarity::PositiveIsHigh,
+        PulseTiming::OPTO_ISOLATED,
+        0,
+    );
+    s.step(Direction::Positive).unwrap();
+    step.done();
+    dir.done();
+    delay.done();
+}
+
+#[test]
 fn stepper_pin_errors() {
     let err = MockError::Io(std::io::ErrorKind::Other);
     let step_ex = [

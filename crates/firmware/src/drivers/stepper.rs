@@ -414,6 +414,14 @@ impl PulseTiming {
         pulse_width_ns: 2_000,
         dir_setup_ns: 1_000,
     };
+
+    /// 5 µs pulse, 5 µs DIR setup: opto-isolated DM542-class drivers (≥ 2.5 µs pulse and
+    /// ≥ 5 µs DIR lead in their manuals, plus the optocoupler's delay; see
+    /// [`OPTO_PULSE_NS`](crate::step_timer::OPTO_PULSE_NS)).
+    pub const OPTO_ISOLATED: Self = Self {
+        pulse_width_ns: crate::step_timer::OPTO_PULSE_NS,
+        dir_setup_ns: crate::step_timer::OPTO_DIR_SETUP_NS,
+    };
 }
 
 /// Driver error: which pin failed.
