@@ -500,7 +500,7 @@ impl<H: StageHardware> MagPenApp<H> {
                 velocity_limit: stage.velocity_limit,
                 acceleration_limit: stage.acceleration_limit,
                 intensity_limit: stage.intensity_limit,
-                current_limit: 1.0,
+                current_limit: stage.current_limit,
             }),
         };
         hardware.set_intensity(0.0);
@@ -564,18 +564,10 @@ impl<H: StageHardware> MagPenApp<H> {
             HostMessage::SetCoilCurrents(_) | HostMessage::SetCoilDuties(_) => self.stage.reject(),
             HostMessage::Configure(requested) => {
                 if let (DeviceConfig::MagPen(m), Ok(())) = (requested.device, requested.check()) {
-                    let (v, a, i) = self.stage.configure(
-                        m.velocity_limit,
-                        m.acceleration_limit,
-                        m.intensity_limit,
-                        requested.watchdog_timeout_us,
-                    );
-                    self.config.device = DeviceConfig::MagPen(MagPenConfig {
-                        velocity_limit: v,
-                        acceleration_limit: a,
-                        intensity_limit: i,
-                        current_limit: m.current_limit,
-                    });
+                    // The limits in force, the current limit clamped to what the monitor
+                    // can enforce.
+                    let applied = self.stage.configure(m, requested.watchdog_timeout_us);
+                    self.config.device = DeviceConfig::MagPen(applied);
                     self.config.watchdog_timeout_us = self.stage.safety().watchdog().timeout_us();
                     self.config.status_period_ms = requested.status_period_ms;
                 } else {
@@ -588,10 +580,16 @@ impl<H: StageHardware> MagPenApp<H> {
         }
     }
 
-    /// One control period: limit switches, safety, electromagnet duty, one [`MagPenFrame`].
+    /// One control period: electromagnet current and limit switches, safety, electromagnet
+    /// duty, one [`MagPenFrame`]. The current is measured first, every period (before and
+    /// after the handshake), so the over-current limit and the "no magnet without a current
+    /// reading" rule apply to the duty set in this period; the frame reports that
+    /// measurement (the current of the previous period's duty, as on the board, where the
+    /// control task reads the monitor just before the tick).
     pub fn control_tick(&mut self, now_us: u64, cycles_used: u32, cycles_available: u32) {
+        let coil = self.hardware.measure_coil();
         let switches = self.hardware.home_switches();
-        let (duty, fault) = self.stage.tick(now_us, switches);
+        let (duty, fault) = self.stage.tick(now_us, switches, coil.current);
         self.hardware.set_intensity(duty);
         if let Some(fault) = fault {
             self.link.send(&DeviceMessage::Fault(FaultReport {
@@ -610,7 +608,7 @@ impl<H: StageHardware> MagPenApp<H> {
                 velocity: self.stage.velocity_m_s(),
                 homed: self.stage.homed(),
                 intensity: duty,
-                coil: self.hardware.measure_coil(),
+                coil,
             };
             self.link.send(&DeviceMessage::MagPenFrame(frame));
         }

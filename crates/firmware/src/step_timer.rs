@@ -414,7 +414,7 @@ mod tests {
         assert!(TIMING.pulse >= 2 * dm542_minimum.pulse);
         assert!(TIMING.min_low >= 2 * dm542_minimum.min_low);
         // Fastest rate (one step per high + low) still above the 40 kHz cruise of 0.5 m/s.
-        assert!(HZ / (TIMING.pulse + TIMING.min_low) >= 2 * 40_000);
+        const { assert!(HZ / (TIMING.pulse + TIMING.min_low) >= 2 * 40_000) };
     }
 
     #[test]
