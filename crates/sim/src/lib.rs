@@ -19,7 +19,7 @@ pub mod parts;
 pub mod pen;
 pub mod realtime;
 
-pub use magpen::{MagPenTruth, PenTruth, VirtualMagPen};
+pub use magpen::{MagPenTruth, PenTruth, SwitchModel, VirtualMagPen};
 pub use omni::{OmniHand, OmniHandConfig, OmniSimConfig, OmniTruth, ToolOrientation, VirtualOmni};
 pub use pen::{Digitizer, Hand, HandConfig, PenSample, UserProfile};
 pub use realtime::{Pacer, VirtualDevice};

@@ -4,6 +4,9 @@
 //! The stage's step timers are simulated exactly: each axis emits the steps the firmware's
 //! profile plans, at the planned times, and the carriage moves one microstep per pulse; the
 //! home switches close at the carriage's mechanical home (an offset from where it powered up).
+//! By default they are ideal (closed exactly while the carriage is at or behind home); a
+//! [`SwitchModel`] ([`VirtualMagPen::set_switch_model`]) gives them a microswitch's
+//! differential travel and contact bounce.
 //! The electromagnet is a resistive coil driven at the commanded duty; its force follows the
 //! duty at once (no coil inductance).
 //!
@@ -37,11 +40,89 @@ pub const PERIOD_US: u64 = 1_000;
 /// Pen integration sub-steps per control period (250 µs each).
 pub const PEN_SUBSTEPS: u64 = 4;
 
+/// How the simulated home switches behave: both close at the carriage's mechanical home
+/// moving in; the model adds what real microswitches do.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SwitchModel {
+    /// Differential travel (m, ≥ 0): once closed, a switch opens only when the carriage is
+    /// this far out of home.
+    pub differential_m: f64,
+    /// Bounce (µs): after each make and each break, the reading chatters (each control
+    /// period's reading is closed or open at random, half and half) for this long.
+    pub bounce_us: u64,
+    /// Seed of the chatter; the same seed gives the same readings.
+    pub seed: u64,
+}
+
+impl SwitchModel {
+    /// Ideal switches: no differential travel, no bounce (the default).
+    pub const IDEAL: Self = Self {
+        differential_m: 0.0,
+        bounce_us: 0,
+        seed: 0,
+    };
+}
+
+impl Default for SwitchModel {
+    fn default() -> Self {
+        Self::IDEAL
+    }
+}
+
+/// The simulated home switches.
+#[derive(Clone, Debug)]
+struct SimSwitches {
+    differential_steps: [i64; STAGE_AXES],
+    bounce_periods: u64,
+    /// The contact's mechanical state (without bounce).
+    closed: [bool; STAGE_AXES],
+    /// Readings left to chatter since the last make or break.
+    chatter: [u64; STAGE_AXES],
+    rng: Rng,
+}
+
+impl SimSwitches {
+    fn new(model: SwitchModel, steps_per_m: [f32; STAGE_AXES]) -> Self {
+        let differential = if model.differential_m.is_finite() {
+            model.differential_m.max(0.0)
+        } else {
+            0.0
+        };
+        Self {
+            differential_steps: steps_per_m.map(|s| (differential * f64::from(s)).round() as i64),
+            bounce_periods: model.bounce_us.div_ceil(PERIOD_US),
+            closed: [false; STAGE_AXES],
+            chatter: [0; STAGE_AXES],
+            rng: Rng::new(model.seed),
+        }
+    }
+
+    /// One reading of each switch (true = closed) at carriage positions `carriage`.
+    fn read(&mut self, carriage: [i64; STAGE_AXES]) -> [bool; STAGE_AXES] {
+        core::array::from_fn(|k| {
+            let c = carriage[k];
+            let closed = c <= 0 || (self.closed[k] && c <= self.differential_steps[k]);
+            if closed != self.closed[k] {
+                self.closed[k] = closed;
+                self.chatter[k] = self.bounce_periods;
+            }
+            if self.chatter[k] > 0 {
+                self.chatter[k] -= 1;
+                self.rng.uniform() < 0.5
+            } else {
+                closed
+            }
+        })
+    }
+}
+
 /// The simulated stage I/O. The electromagnet's current is measured as on the board: the
 /// firmware's [`CoilMonitor`] reads an INA226 model ([`Ina226Model`], 10 mΩ shunt) over I²C.
 pub struct SimStage {
     /// Carriage position relative to the mechanical home (microsteps).
     carriage: [i64; STAGE_AXES],
+    steps_per_m: [f32; STAGE_AXES],
+    switches: SimSwitches,
     duty: f32,
     coil_resistance: f32,
     supply_voltage: f32,
@@ -53,11 +134,24 @@ impl SimStage {
     pub fn monitor_model(&mut self) -> &mut Ina226Model {
         self.monitor.bus_mut()
     }
+
+    /// Replaces the home switches' behaviour (from now on; each starts open).
+    pub fn set_switch_model(&mut self, model: SwitchModel) {
+        self.switches = SimSwitches::new(model, self.steps_per_m);
+    }
+
+    /// The electromagnet's coil resistance (Ω): its current at full duty is the supply over
+    /// this (12 V / 4 Ω = 3 A by default).
+    pub fn set_coil_resistance(&mut self, ohms: f32) {
+        if ohms.is_finite() && ohms > 0.0 {
+            self.coil_resistance = ohms;
+        }
+    }
 }
 
 impl StageHardware for SimStage {
     fn home_switches(&mut self) -> [bool; STAGE_AXES] {
-        self.carriage.map(|c| c <= 0)
+        self.switches.read(self.carriage)
     }
 
     fn set_intensity(&mut self, duty: f32) {
@@ -150,6 +244,8 @@ impl VirtualMagPen {
         );
         let hw = SimStage {
             monitor,
+            steps_per_m,
+            switches: SimSwitches::new(SwitchModel::IDEAL, steps_per_m),
             carriage: core::array::from_fn(|k| {
                 (offset_m[k] * f64::from(steps_per_m[k])).round() as i64
             }),
@@ -221,6 +317,12 @@ impl VirtualMagPen {
     /// The firmware application (for inspection).
     pub fn app(&self) -> &MagPenApp<SimStage> {
         &self.app
+    }
+
+    /// Gives the home switches a microswitch's differential travel and bounce
+    /// ([`SwitchModel`]; ideal by default).
+    pub fn set_switch_model(&mut self, model: SwitchModel) {
+        self.app.hardware_mut().set_switch_model(model);
     }
 
     /// The simulated stage I/O, e.g. to break the coil monitor.
