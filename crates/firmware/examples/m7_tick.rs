@@ -302,7 +302,7 @@ fn build() -> Option<Bench> {
 
     let pen_cal = Calibration::new(magpen_board::SHUNT_OHMS, magpen_board::MAX_CURRENT).ok()?;
     let stage = Stage {
-        carriage: [400, 300],
+        carriage: [240, 160],
         duty: 0.0,
         monitor: CoilMonitor::new(
             Ina226::new(
@@ -331,7 +331,8 @@ fn build() -> Option<Bench> {
     for k in 0..300u32 {
         omni_period(&mut b, k);
         b.omni.transmit(&mut b.out);
-        // Home first (≈ 5 mm at the homing speed), then a move across the paper.
+        // Home first (3 mm at the homing speed, the debounce and the 2 mm pull-off: ≈ 0.2 s),
+        // then a move across the paper.
         let setpoint = if b.magpen.stage().homed() {
             [0.15, 0.1]
         } else {

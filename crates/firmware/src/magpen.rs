@@ -62,6 +62,14 @@ pub const HOME_PULL_OFF_M: f32 = 2.0e-3;
 /// [`Fault::StageLimit`] latches. More than a switch's differential travel plus overtravel.
 pub const HOME_CLEAR_M: f32 = 5.0e-3;
 
+// The order the homing figures rely on: the switch releases before the margin ends, the
+// pull-off rests beyond the margin (a stuck switch trips), clearing goes farther still.
+const _: () = assert!(
+    HOME_SWITCH_DIFFERENTIAL_M < HOME_SWITCH_MARGIN_M
+        && HOME_SWITCH_MARGIN_M < HOME_PULL_OFF_M
+        && HOME_PULL_OFF_M < HOME_CLEAR_M
+);
+
 /// Fraction of the current monitor's range a current limit may use: the reading saturates at
 /// the end of the range, so a limit there could never be exceeded; 5 % below it a current
 /// above the limit still reads above it with the shunt's tolerance (1 %) and the monitor's
