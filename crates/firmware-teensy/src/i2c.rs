@@ -21,7 +21,9 @@
 
 use embedded_hal::i2c::{self, ErrorKind, I2c, Operation};
 use teensy4_bsp::board::{self, Lpi2c, Lpi2cClockSpeed};
+use teensy4_bsp::hal::iomuxc::{self, Config, PullKeeper};
 use teensy4_bsp::hal::lpi2c::ControllerStatus;
+use teensy4_bsp::pins::t40::{P18, P19};
 use teensy4_bsp::ral;
 
 /// Longest wait for a busy bus to go idle before a transfer (core cycles: 100 µs at
@@ -36,6 +38,28 @@ const IDLE_WAIT_POLLS: u32 = 100_000;
 /// legitimate low level is SDA across a zero byte and its ACK (9 bit times, 22.5 µs at
 /// 400 kHz); the INA226 does not stretch the clock.
 pub const PIN_LOW_TIMEOUT_US: u32 = 200;
+
+/// I²C pads (SDA, SCL): the i.MX RT's strongest pull-up, 22 kΩ, as a fallback only — it keeps
+/// a bus without its external pull-ups from floating (so transfers fail and are reported
+/// instead of reading noise), but is far too weak for 400 kHz edges: BOARD.md's external
+/// 2.2 kΩ stay required. The HAL adds open drain on top (a modify, keeping this).
+const I2C_PAD: Config = Config::modify().set_pull_keeper(Some(PullKeeper::Pullup22k));
+
+/// LPI2C1 on pins 19 (SCL) and 18 (SDA), as both boards wire their INA226s: pads pulled up as
+/// a fallback, the BSP's timing for `speed`, the pin-low timeout ([`configure_timeouts`]) and
+/// bounded waits ([`BoundedLpi2c`]). Nothing here can hang on a stuck bus.
+pub fn lpi2c1(
+    instance: ral::lpi2c::LPI2C1,
+    mut scl: P19,
+    mut sda: P18,
+    speed: Lpi2cClockSpeed,
+) -> BoundedLpi2c {
+    iomuxc::configure(&mut scl, I2C_PAD);
+    iomuxc::configure(&mut sda, I2C_PAD);
+    let mut i2c = board::lpi2c(instance, scl, sda, speed);
+    configure_timeouts(&mut i2c, speed);
+    BoundedLpi2c::new(i2c)
+}
 
 /// MCFGR3.PINLOW for `speed`: the timeout counts `PINLOW × 256` cycles of the LPI2C clock
 /// (the BSP's 8 MHz) after its prescaler (from the BSP's timing for `speed`), rounded up.

@@ -18,13 +18,14 @@ use firmware::drivers::ina226::Calibration;
 use firmware::drivers::{DirPolarity, Electromagnet, Ina226};
 use firmware::hardware::{self, CoilReading};
 use protocol::STAGE_AXES;
-use protocol::device::CoilSample;
-use teensy4_bsp::board::{self, Lpi2c, Lpi2cClockSpeed};
+use protocol::device::{CoilSample, Fault, MonitorFaultKind};
+use teensy4_bsp::board::Lpi2cClockSpeed;
 use teensy4_bsp::hal::gpio::{Input, Port};
 use teensy4_bsp::hal::iomuxc::{self, Config, Hysteresis, PullKeeper};
 use teensy4_bsp::{pins, ral, usbd};
 
 use crate::chip::{self, output};
+use crate::i2c::BoundedLpi2c;
 use crate::magpen_steps::{StepAxis, StepTimers};
 use crate::pwm::{self, FlexPwmOutput};
 
@@ -122,7 +123,7 @@ pub fn bring_up(mut inst: ral::Instances) -> Board {
         switch_input(&mut gpio1, pins.p21),
     ];
 
-    let i2c = board::lpi2c(inst.LPI2C1, pins.p19, pins.p18, I2C_SPEED);
+    let i2c = crate::i2c::lpi2c1(inst.LPI2C1, pins.p19, pins.p18, I2C_SPEED);
     let calibration = match Calibration::new(SHUNT_OHMS, MAX_CURRENT) {
         Ok(c) => c,
         Err(_) => panic!("SHUNT_OHMS / MAX_CURRENT give no valid INA226 calibration"),
@@ -143,6 +144,8 @@ pub fn bring_up(mut inst: ral::Instances) -> Board {
             duty: 0.0,
             current: f32::NAN,
             bus_voltage: f32::NAN,
+            monitor_fault: None,
+            clear_requested: false,
         },
         monitor,
         steps: StepTimers::new(inst.GPT2, axes),
@@ -160,7 +163,7 @@ pub fn bring_up(mut inst: ral::Instances) -> Board {
 
 /// The INA226 on the electromagnet, read by the control task *outside* the application's lock
 /// (two I²C register reads, ≈ 0.25 ms), so the step interrupt is not held off meanwhile.
-pub type CoilMonitor = hardware::CoilMonitor<Lpi2c>;
+pub type CoilMonitor = hardware::CoilMonitor<BoundedLpi2c>;
 
 /// Home switches and electromagnet as [`StageHardware`].
 ///
@@ -174,6 +177,11 @@ pub struct Stage {
     duty: f32,
     current: f32,
     bus_voltage: f32,
+    /// The monitor's fault, from its latest reading.
+    monitor_fault: Option<MonitorFaultKind>,
+    /// The host asked to clear faults: the control task re-initialises the monitor (which it
+    /// owns, outside the application's lock) and takes this back.
+    clear_requested: bool,
 }
 
 impl Stage {
@@ -181,9 +189,16 @@ impl Stage {
     /// current read turns the magnet off until a good one arrives.
     pub fn set_reading(&mut self, reading: CoilReading) {
         self.current = reading.current;
+        self.monitor_fault = reading.fault;
         if reading.bus_voltage.is_finite() {
             self.bus_voltage = reading.bus_voltage;
         }
+    }
+
+    /// Whether the host's `ClearFault` asked for the monitor to be re-initialised since the
+    /// last call ([`CoilMonitor::clear_fault`], by the control task).
+    pub fn take_clear_request(&mut self) -> bool {
+        core::mem::take(&mut self.clear_requested)
     }
 }
 
@@ -211,5 +226,14 @@ impl StageHardware for Stage {
             voltage: self.duty * self.bus_voltage,
             current: self.current,
         }
+    }
+
+    fn fault(&self) -> Option<Fault> {
+        self.monitor_fault
+            .map(|kind| Fault::CurrentMonitor { coil: 0, kind })
+    }
+
+    fn clear_faults(&mut self) {
+        self.clear_requested = true;
     }
 }

@@ -59,12 +59,6 @@ pub use firmware::hardware::omni_board::{
     MAX_CURRENT, MONITOR_ADDRESSES, MONITOR_CONFIG, SHUNT_OHMS,
 };
 
-/// I²C pads (SDA, SCL): the i.MX RT's strongest pull-up, 22 kΩ, as a fallback only — it keeps
-/// a bus without its external pull-ups from floating (so transfers fail and are reported
-/// instead of reading noise), but is far too weak for 400 kHz edges: BOARD.md's external
-/// 2.2 kΩ stay required. The HAL adds open drain on top (a modify, keeping this).
-const I2C_PAD: Config = Config::modify().set_pull_keeper(Some(PullKeeper::Pullup22k));
-
 /// Bridge fault inputs (the Pololu G2's FLT, open drain, low = fault): 22 kΩ pull-up,
 /// Schmitt trigger.
 const FLT_PAD: Config = Config::zero()
@@ -184,13 +178,8 @@ pub fn bring_up(mut inst: ral::Instances, buses: &'static mut BusStorage) -> Boa
         device
     }));
 
-    let (mut scl, mut sda) = (pins.p19, pins.p18);
-    iomuxc::configure(&mut scl, I2C_PAD);
-    iomuxc::configure(&mut sda, I2C_PAD);
-    let mut i2c = board::lpi2c(inst.LPI2C1, scl, sda, I2C_SPEED);
-    crate::i2c::configure_timeouts(&mut i2c, I2C_SPEED);
-    let i2c: &'static AtomicCell<BoundedLpi2c> =
-        buses.i2c.insert(AtomicCell::new(BoundedLpi2c::new(i2c)));
+    let i2c = crate::i2c::lpi2c1(inst.LPI2C1, pins.p19, pins.p18, I2C_SPEED);
+    let i2c: &'static AtomicCell<BoundedLpi2c> = buses.i2c.insert(AtomicCell::new(i2c));
     let calibration = match Calibration::new(SHUNT_OHMS, MAX_CURRENT) {
         Ok(c) => c,
         Err(_) => panic!("SHUNT_OHMS / MAX_CURRENT give no valid INA226 calibration"),

@@ -567,6 +567,16 @@ pub trait StageHardware {
     fn set_intensity(&mut self, duty: f32);
     /// Voltage and current of the electromagnet coil (NaN when the measurement failed).
     fn measure_coil(&mut self) -> CoilSample;
+    /// The electromagnet's hardware fault — its current monitor out of service
+    /// ([`Fault::CurrentMonitor`], coil 0) — kept until [`clear_faults`](Self::clear_faults);
+    /// `None` while it works. The application reports and latches a new one; the magnet stays
+    /// off meanwhile (no reading, no current).
+    fn fault(&self) -> Option<Fault> {
+        None
+    }
+    /// The host's `ClearFault`: try to bring a faulted monitor back (re-initialise it). A
+    /// cause that persists shows up again in [`fault`](Self::fault).
+    fn clear_faults(&mut self) {}
 }
 
 /// The MagPen application state. The stage homes once after the first handshake; set-points
@@ -578,6 +588,8 @@ pub struct MagPenApp<H> {
     config: Config,
     frame_seq: u32,
     homing_started: bool,
+    /// The hardware fault reported to this host (re-reported after each handshake).
+    hardware_fault_reported: Option<Fault>,
     next_status_us: u64,
     budget: BudgetMeter,
 }
@@ -596,7 +608,7 @@ impl<H: StageHardware> MagPenApp<H> {
                 velocity_limit: stage.velocity_limit,
                 acceleration_limit: stage.acceleration_limit,
                 intensity_limit: stage.intensity_limit,
-                current_limit: 1.0,
+                current_limit: stage.current_limit,
             }),
         };
         hardware.set_intensity(0.0);
@@ -607,6 +619,7 @@ impl<H: StageHardware> MagPenApp<H> {
             config,
             frame_seq: 0,
             homing_started: false,
+            hardware_fault_reported: None,
             next_status_us: 0,
             budget: BudgetMeter::default(),
         })
@@ -633,6 +646,7 @@ impl<H: StageHardware> MagPenApp<H> {
             match event {
                 LinkEvent::Established => {
                     self.stage.host_message(now_us);
+                    self.hardware_fault_reported = None;
                     if !self.homing_started {
                         self.stage.start_homing(now_us);
                         self.homing_started = true;
@@ -660,18 +674,10 @@ impl<H: StageHardware> MagPenApp<H> {
             HostMessage::SetCoilCurrents(_) | HostMessage::SetCoilDuties(_) => self.stage.reject(),
             HostMessage::Configure(requested) => {
                 if let (DeviceConfig::MagPen(m), Ok(())) = (requested.device, requested.check()) {
-                    let (v, a, i) = self.stage.configure(
-                        m.velocity_limit,
-                        m.acceleration_limit,
-                        m.intensity_limit,
-                        requested.watchdog_timeout_us,
-                    );
-                    self.config.device = DeviceConfig::MagPen(MagPenConfig {
-                        velocity_limit: v,
-                        acceleration_limit: a,
-                        intensity_limit: i,
-                        current_limit: m.current_limit,
-                    });
+                    // The limits in force, the current limit clamped to what the monitor
+                    // can enforce.
+                    let applied = self.stage.configure(m, requested.watchdog_timeout_us);
+                    self.config.device = DeviceConfig::MagPen(applied);
                     self.config.watchdog_timeout_us = self.stage.safety().watchdog().timeout_us();
                     self.config.status_period_ms = requested.status_period_ms;
                 } else {
@@ -679,15 +685,26 @@ impl<H: StageHardware> MagPenApp<H> {
                 }
                 self.link.send(&DeviceMessage::ConfigAck(self.config));
             }
-            HostMessage::ClearFault => self.stage.clear_fault(now_us),
+            HostMessage::ClearFault => {
+                self.hardware.clear_faults();
+                self.hardware_fault_reported = None;
+                self.stage.clear_fault(now_us);
+            }
             HostMessage::RequestStatus => self.push_status(now_us),
         }
     }
 
-    /// One control period: limit switches, safety, electromagnet duty, one [`MagPenFrame`].
+    /// One control period: electromagnet current and limit switches, safety, electromagnet
+    /// duty, one [`MagPenFrame`]. The current is measured first, every period (before and
+    /// after the handshake), so the over-current limit and the "no magnet without a current
+    /// reading" rule apply to the duty set in this period; the frame reports that
+    /// measurement (the current of the previous period's duty, as on the board, where the
+    /// control task reads the monitor just before the tick).
     pub fn control_tick(&mut self, now_us: u64, cycles_used: u32, cycles_available: u32) {
+        let coil = self.hardware.measure_coil();
+        self.report_hardware_fault(now_us);
         let switches = self.hardware.home_switches();
-        let (duty, fault) = self.stage.tick(now_us, switches);
+        let (duty, fault) = self.stage.tick(now_us, switches, coil.current);
         self.hardware.set_intensity(duty);
         if let Some(fault) = fault {
             self.link.send(&DeviceMessage::Fault(FaultReport {
@@ -706,7 +723,7 @@ impl<H: StageHardware> MagPenApp<H> {
                 velocity: self.stage.velocity_m_s(),
                 homed: self.stage.homed(),
                 intensity: duty,
-                coil: self.hardware.measure_coil(),
+                coil,
             };
             self.link.send(&DeviceMessage::MagPenFrame(frame));
         }
@@ -714,6 +731,26 @@ impl<H: StageHardware> MagPenApp<H> {
         if period > 0 && now_us >= self.next_status_us {
             self.push_status(now_us);
             self.next_status_us = now_us + period;
+        }
+    }
+
+    /// A new hardware fault (the magnet's monitor) is latched and reported once, after the
+    /// handshake (a fault found before it is reported at the first tick after).
+    fn report_hardware_fault(&mut self, now_us: u64) {
+        if !self.link.is_established() {
+            return;
+        }
+        let fault = self.hardware.fault();
+        if fault == self.hardware_fault_reported {
+            return;
+        }
+        self.hardware_fault_reported = fault;
+        if let Some(fault) = fault {
+            self.stage.latch_fault(now_us, fault);
+            self.link.send(&DeviceMessage::Fault(FaultReport {
+                timestamp_us: now_us,
+                fault,
+            }));
         }
     }
 

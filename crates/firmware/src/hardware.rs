@@ -520,6 +520,8 @@ pub struct CoilReading {
     pub current: f32,
     /// Supply voltage at the INA226's VBUS (V).
     pub bus_voltage: f32,
+    /// Why the monitor is out of service ([`CoilMonitor::fault`]), if it is.
+    pub fault: Option<MonitorFaultKind>,
 }
 
 /// One INA226 on a coil (the MagPen's electromagnet): initialised once, then read, with the
@@ -617,6 +619,7 @@ impl<I2C: I2c> CoilMonitor<I2C> {
             } else {
                 f32::NAN
             },
+            fault: self.fault,
         }
     }
 

@@ -162,11 +162,16 @@ mod app {
             Mono::delay_until(next).await;
             let start = DWT::cycle_count();
             let reading = monitor.read();
-            shared.lock(|magpen, steps| {
+            let clear = shared.lock(|magpen, steps| {
                 magpen.hardware_mut().set_reading(reading);
                 magpen.control_tick(now_us(), used, CYCLES_PER_PERIOD);
                 steps.kick(&mut **magpen);
+                magpen.hardware_mut().take_clear_request()
             });
+            if clear {
+                // The host's ClearFault: one re-initialisation attempt (four transfers).
+                let _ = monitor.clear_fault();
+            }
             used = DWT::cycle_count().wrapping_sub(start);
             watchdog.feed();
             rtic::pend(ral::Interrupt::USB_OTG1);
