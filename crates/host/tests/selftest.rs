@@ -24,11 +24,22 @@ fn failures(report: &Value) -> Vec<(String, String, String)> {
         .as_array()
         .unwrap()
         .iter()
-        .filter(|c| c["passed"] == false)
+        .filter(|c| c["result"] == "fail")
         .map(|c| {
             let s = |k: &str| c[k].as_str().unwrap_or_default().to_owned();
             (s("name"), s("detail"), s("fix"))
         })
+        .collect()
+}
+
+/// The names of the skipped checks.
+fn skips(report: &Value) -> Vec<String> {
+    report["checks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["result"] == "skip")
+        .map(|c| c["name"].as_str().unwrap_or_default().to_owned())
         .collect()
 }
 
@@ -55,6 +66,7 @@ fn the_virtual_omni_passes_every_check() {
         assert!(all.contains(&expected), "{expected} in {all:?}");
     }
     assert_eq!(report["failed"], 0);
+    assert!(skips(&report).is_empty());
     assert_eq!(report["identity"]["kind"], "Omni");
     // The resistance the coil check measures is the virtual coil's (0.643 Ω at 24 °C).
     let coil_x = checks.iter().find(|c| c["name"] == "coil x").unwrap();
@@ -118,13 +130,18 @@ fn a_stuck_i2c_bus_fails_every_monitor_and_leaves_the_coils_undriven() {
         "{failed:?}"
     );
     assert!(
-        failed
-            .iter()
-            .filter(|f| f.0.starts_with("coil"))
-            .all(|f| f.1.contains("not driven")),
-        "{failed:?}"
+        monitors.iter().all(|f| f.1.contains("I²C transfer failed")),
+        "reported by the firmware: {failed:?}"
     );
-    assert!(!names(&failed).iter().any(|n| n.starts_with("magnetometer")));
+    assert_eq!(
+        failed.len(),
+        3,
+        "the rest is skipped, not failed: {failed:?}"
+    );
+    let skipped = skips(&report);
+    for coil in ["coil x", "coil y", "coil z", "watchdog"] {
+        assert!(skipped.contains(&coil.to_owned()), "{skipped:?}");
+    }
 }
 
 #[test]
@@ -132,13 +149,10 @@ fn a_monitor_that_resets_fails_only_its_own_coil() {
     let (code, report) = selftest(&["--device", "sim", "--sim-fault", "ina-reset=y"]);
     assert_eq!(code, 1);
     let failed = failures(&report);
-    assert!(!failed.is_empty());
-    for (name, ..) in &failed {
-        assert!(
-            name.ends_with(" y") || name == "monitor calibration",
-            "{failed:?}"
-        );
-    }
+    assert_eq!(names(&failed), ["current monitor y"]);
+    assert!(failed[0].1.contains("calibration lost"), "{failed:?}");
+    assert!(failed[0].2.contains("supply"), "{failed:?}");
+    assert_eq!(skips(&report), ["coil y", "monitor calibration"]);
 }
 
 #[test]

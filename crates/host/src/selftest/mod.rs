@@ -1,8 +1,8 @@
 //! `haptics selftest`: the bring-up check a new user runs once after flashing a board, and
 //! again whenever something is rewired. It talks the raw protocol ([`probe::Probe`]) so that
 //! it sees what the live sessions hide (a watchdog trip, a fault at connection), runs the
-//! checks of the board's kind and prints one row per check — pass or fail, what was measured,
-//! and for each failure what to fix.
+//! checks of the board's kind and prints one row per check — pass, fail, or skip (it could not
+//! run because of a failure above), what was measured, and for each failure what to fix.
 //!
 //! **Omni** ([`omni`]): identity; the configuration is applied (±16 G, 155 Hz, a 3 A limit,
 //! a 50 ms watchdog); every magnetometer answers, delivers new samples and reads a plausible
@@ -57,13 +57,36 @@ pub struct SelftestArgs {
     pub json: bool,
 }
 
+/// What became of one check.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    /// It passed.
+    Pass,
+    /// It failed: the row says what to fix.
+    Fail,
+    /// It could not run because of a failure above (a coil whose monitor is out, the watchdog
+    /// while another fault stays latched); not counted as a failure of its own.
+    Skip,
+}
+
+impl Outcome {
+    /// `pass`, `FAIL`, `skip`: the table's column.
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::Pass => "pass",
+            Self::Fail => "FAIL",
+            Self::Skip => "skip",
+        }
+    }
+}
+
 /// One check's result.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Check {
     /// What was checked (`coil x`, `magnetometer 3`).
     pub name: String,
-    /// Whether it passed.
-    pub passed: bool,
+    /// Passed, failed or skipped.
+    pub outcome: Outcome,
     /// What was measured or seen.
     pub detail: String,
     /// For a failure: what to do about it.
@@ -75,7 +98,7 @@ impl Check {
     pub fn pass(name: impl Into<String>, detail: impl Into<String>) -> Self {
         Self {
             name: name.into(),
-            passed: true,
+            outcome: Outcome::Pass,
             detail: detail.into(),
             fix: None,
         }
@@ -89,9 +112,19 @@ impl Check {
     ) -> Self {
         Self {
             name: name.into(),
-            passed: false,
+            outcome: Outcome::Fail,
             detail: detail.into(),
             fix: Some(fix.into()),
+        }
+    }
+
+    /// A check that could not run, and why (a failure above).
+    pub fn skip(name: impl Into<String>, why: impl Into<String>) -> Self {
+        Self {
+            name: name.into(),
+            outcome: Outcome::Skip,
+            detail: why.into(),
+            fix: None,
         }
     }
 }
@@ -114,7 +147,10 @@ pub struct Report {
 impl Report {
     /// How many checks failed.
     pub fn failed(&self) -> usize {
-        self.checks.iter().filter(|c| !c.passed).count()
+        self.checks
+            .iter()
+            .filter(|c| c.outcome == Outcome::Fail)
+            .count()
     }
 
     /// The table for people: one row per check, the fix under each failure.
@@ -132,7 +168,7 @@ impl Report {
             .max()
             .unwrap_or(0);
         for c in &self.checks {
-            let verdict = if c.passed { "pass" } else { "FAIL" };
+            let verdict = c.outcome.label();
             let pad = width - c.name.chars().count();
             let _ = writeln!(
                 out,
@@ -145,17 +181,26 @@ impl Report {
                 let _ = writeln!(out, "  {}        fix: {fix}", " ".repeat(width));
             }
         }
-        let _ = writeln!(
+        let skipped = self
+            .checks
+            .iter()
+            .filter(|c| c.outcome == Outcome::Skip)
+            .count();
+        let _ = write!(
             out,
             "{} checks, {} failed",
             self.checks.len(),
             self.failed()
         );
+        if skipped > 0 {
+            let _ = write!(out, ", {skipped} skipped");
+        }
+        out.push('\n');
         out
     }
 
-    /// The same as JSON: `{"device", "identity", "sim_faults", "checks": [{name, passed,
-    /// detail, fix}], "failed"}`.
+    /// The same as JSON: `{"device", "identity", "protocol", "sim_faults", "checks": [{name,
+    /// result: pass|fail|skip, detail, fix}], "failed"}`.
     pub fn to_json(&self) -> serde_json::Value {
         json!({
             "device": self.device,
@@ -170,7 +215,7 @@ impl Report {
             "sim_faults": self.sim_faults.iter().map(ToString::to_string).collect::<Vec<_>>(),
             "checks": self.checks.iter().map(|c| json!({
                 "name": c.name,
-                "passed": c.passed,
+                "result": c.outcome.label().to_ascii_lowercase(),
                 "detail": c.detail,
                 "fix": c.fix,
             })).collect::<Vec<_>>(),
@@ -215,7 +260,19 @@ pub enum SelftestError {
 /// and no latched fault again. `keep` is what keeps the board alive before and after.
 fn watchdog_check<L: Link>(probe: &mut Probe<L>, keep: Keep) -> Result<Check, LinkError> {
     let name = "watchdog";
+    // A fault that stays latched (its cause persists) would hide the trip: the first fault
+    // wins. Clear what can be cleared and look.
+    probe.send(&HostMessage::ClearFault)?;
     probe.listen(Duration::from_millis(30), keep)?;
+    probe.send(&HostMessage::RequestStatus)?;
+    let before =
+        probe.listen_until(Duration::from_millis(300), keep, |h| !h.statuses.is_empty())?;
+    if let Some(fault) = before.statuses.last().and_then(|s| s.latched_fault) {
+        return Ok(Check::skip(
+            name,
+            format!("not tested: the board keeps a fault latched ({fault})"),
+        ));
+    }
     let silent = probe.listen_until(Duration::from_millis(150), Keep::Silent, |h| {
         h.faults
             .iter()

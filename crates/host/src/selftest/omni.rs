@@ -54,7 +54,10 @@ pub fn run<L: Link>(probe: &mut Probe<L>) -> Result<Vec<Check>, LinkError> {
     let monitors: Vec<Check> = (0..COIL_COUNT)
         .map(|k| monitor_check(k, &rest.omni_frames, &reported))
         .collect();
-    let monitor_ok: Vec<bool> = monitors.iter().map(|c| c.passed).collect();
+    let monitor_ok: Vec<bool> = monitors
+        .iter()
+        .map(|c| c.outcome == super::Outcome::Pass)
+        .collect();
     checks.extend(monitors);
 
     // A sensor fault latched after the handshake keeps the coils off: clear it for the drive.
@@ -64,14 +67,16 @@ pub fn run<L: Link>(probe: &mut Probe<L>) -> Result<Vec<Check>, LinkError> {
         if *ok {
             checks.push(coil_check(probe, k)?);
         } else {
-            checks.push(Check::fail(
+            checks.push(Check::skip(
                 format!("coil {}", COILS[k]),
                 "not driven: its current monitor failed (above)",
-                "fix the current monitor first",
             ));
         }
     }
-    checks.push(calibration_check(&probe.faults));
+    checks.push(calibration_check(
+        &probe.faults[reported.len()..],
+        &monitor_ok,
+    ));
     checks.push(watchdog_check(probe, Keep::Duties([0.0; COIL_COUNT]))?);
     probe.listen(Duration::from_millis(20), Keep::Duties([0.0; COIL_COUNT]))?;
     Ok(checks)
@@ -369,26 +374,31 @@ fn coil_check<L: Link>(probe: &mut Probe<L>, coil: usize) -> Result<Check, LinkE
     Ok(Check::pass(name, detail))
 }
 
-fn calibration_check(faults: &[protocol::device::FaultReport]) -> Check {
+fn calibration_check(
+    faults_since_rest: &[protocol::device::FaultReport],
+    monitor_ok: &[bool],
+) -> Check {
     let name = "monitor calibration";
-    match faults.iter().find_map(|r| match r.fault {
+    let lost = faults_since_rest.iter().find_map(|r| match r.fault {
         Fault::CurrentMonitor {
             coil,
             kind: MonitorFaultKind::CalibrationLost,
-        } => Some(coil),
+        } => Some(usize::from(coil)),
         _ => None,
-    }) {
+    });
+    match lost {
         Some(coil) => Check::fail(
             name,
             format!(
-                "coil {}'s INA226 lost its calibration during the test",
-                COILS.get(usize::from(coil)).unwrap_or(&"?")
+                "coil {}'s INA226 lost its calibration while its coil was driven",
+                COILS.get(coil).unwrap_or(&"?")
             ),
             monitor_fix(MonitorFaultKind::CalibrationLost),
         ),
-        None => Check::pass(
+        None if monitor_ok.iter().all(|ok| *ok) => Check::pass(
             name,
-            "every INA226 kept its calibration (the firmware reads it back while running)",
+            "every INA226 kept its calibration (the firmware reads it back every 9 ms)",
         ),
+        None => Check::skip(name, "a current monitor is out (above)"),
     }
 }
