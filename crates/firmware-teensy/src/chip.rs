@@ -2,8 +2,8 @@
 //! monotonic's timer.
 
 use teensy4_bsp::board;
-use teensy4_bsp::hal::gpio::{Output, Port};
-use teensy4_bsp::hal::iomuxc;
+use teensy4_bsp::hal::gpio::{Input, Output, Port};
+use teensy4_bsp::hal::iomuxc::{self, Config, Hysteresis, PullKeeper};
 use teensy4_bsp::ral;
 
 /// Brings up clocks and power (the BSP's clock policy: 600 MHz core, 150 MHz IPG, 1 MHz
@@ -46,4 +46,24 @@ where
         out.clear();
     }
     out
+}
+
+/// Pad configuration of an input that a switch or an open-drain output pulls to GND (a home
+/// switch, the Pololu G2's FLT): 22 kΩ pull-up, Schmitt trigger.
+const PULLED_UP_INPUT: Config = Config::zero()
+    .set_pull_keeper(Some(PullKeeper::Pullup22k))
+    .set_hysteresis(Hysteresis::Enabled);
+
+/// Makes `pad` a pulled-up input of `port` ([`PULLED_UP_INPUT`]); panics on a pin-map error,
+/// as [`output`] does.
+#[allow(clippy::panic, reason = "a wrong pin map must stop the bring-up")]
+pub fn pulled_up_input<P, const N: u8>(port: &mut Port, mut pad: P) -> Input
+where
+    P: iomuxc::gpio::Pin<N>,
+{
+    iomuxc::configure(&mut pad, PULLED_UP_INPUT);
+    let Ok(input) = port.input(pad) else {
+        panic!("pin map: pin is not on this GPIO port");
+    };
+    input
 }

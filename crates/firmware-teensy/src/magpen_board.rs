@@ -21,7 +21,7 @@ use protocol::STAGE_AXES;
 use protocol::device::{CoilSample, Fault, MonitorFaultKind};
 use teensy4_bsp::board::Lpi2cClockSpeed;
 use teensy4_bsp::hal::gpio::{Input, Port};
-use teensy4_bsp::hal::iomuxc::{self, Config, Hysteresis, PullKeeper};
+use teensy4_bsp::hal::iomuxc;
 use teensy4_bsp::{pins, ral, usbd};
 
 use crate::chip::{self, output};
@@ -40,12 +40,6 @@ pub use firmware::hardware::magpen_board::{
 };
 /// DIR level for steps away from home (positive axis direction), x and y.
 pub const DIR_POLARITY: [DirPolarity; STAGE_AXES] = [DirPolarity::PositiveIsHigh; STAGE_AXES];
-/// Home-switch input pad configuration: 22 kΩ pull-up (a closed switch pulls the pin to GND),
-/// Schmitt-trigger input.
-const SWITCH_PAD: Config = Config::zero()
-    .set_pull_keeper(Some(PullKeeper::Pullup22k))
-    .set_hysteresis(Hysteresis::Enabled);
-
 /// The fault path (panic handler, interrupts masked): the electromagnet's PWM driven low (see
 /// [`pwm::force_low`]). The steppers need nothing: with interrupts masked no step pulse
 /// follows, and the drivers hold the stage where it is.
@@ -71,19 +65,6 @@ pub struct Board {
     pub rtwdog: ral::rtwdog::RTWDOG,
     /// See `rtwdog`.
     pub wdog1: ral::wdog::WDOG1,
-}
-
-/// Makes `pad` a pulled-up input of `port`; panics on a pin-map error (`chip::output`).
-#[allow(clippy::panic, reason = "a wrong pin map must stop the bring-up")]
-fn switch_input<P, const N: u8>(port: &mut Port, mut pad: P) -> Input
-where
-    P: iomuxc::gpio::Pin<N>,
-{
-    iomuxc::configure(&mut pad, SWITCH_PAD);
-    let Ok(input) = port.input(pad) else {
-        panic!("pin map: pin is not on this GPIO port");
-    };
-    input
 }
 
 /// Brings up clocks, pins, the I²C bus, the electromagnet PWM (off), the current monitor and
@@ -119,8 +100,8 @@ pub fn bring_up(mut inst: ral::Instances) -> Board {
         ),
     ];
     let home = [
-        switch_input(&mut gpio1, pins.p20),
-        switch_input(&mut gpio1, pins.p21),
+        chip::pulled_up_input(&mut gpio1, pins.p20),
+        chip::pulled_up_input(&mut gpio1, pins.p21),
     ];
 
     let i2c = crate::i2c::lpi2c1(inst.LPI2C1, pins.p19, pins.p18, I2C_SPEED);

@@ -27,7 +27,7 @@ use firmware::drivers::{HBridge, Ina226};
 use firmware::hardware;
 use teensy4_bsp::board::{self, Lpi2cClockSpeed, Lpspi, LpspiPins};
 use teensy4_bsp::hal::gpio::{Input, Output, Port};
-use teensy4_bsp::hal::iomuxc::{self, Config, Hysteresis, PullKeeper};
+use teensy4_bsp::hal::iomuxc;
 use teensy4_bsp::hal::lpspi::MODE_3;
 use teensy4_bsp::{pins, ral, usbd};
 
@@ -58,12 +58,6 @@ pub use firmware::hardware::omni_board::DIR_POLARITY;
 pub use firmware::hardware::omni_board::{
     MAX_CURRENT, MONITOR_ADDRESSES, MONITOR_CONFIG, SHUNT_OHMS,
 };
-
-/// Bridge fault inputs (the Pololu G2's FLT, open drain, low = fault): 22 kΩ pull-up,
-/// Schmitt trigger.
-const FLT_PAD: Config = Config::zero()
-    .set_pull_keeper(Some(PullKeeper::Pullup22k))
-    .set_hysteresis(Hysteresis::Enabled);
 
 /// One magnetometer's SPI device: the shared LPSPI4 and its chip select.
 pub type MagSpi = SpiDevice<'static, Lpspi, Output, NoDelay>;
@@ -98,19 +92,6 @@ impl BusStorage {
             i2c: None,
         }
     }
-}
-
-/// Makes `pad` a bridge fault input of `port` ([`FLT_PAD`]); panics on a pin-map error.
-#[allow(clippy::panic, reason = "a wrong pin map must stop the bring-up")]
-fn fault_input<P, const N: u8>(port: &mut Port, mut pad: P) -> Input
-where
-    P: iomuxc::gpio::Pin<N>,
-{
-    iomuxc::configure(&mut pad, FLT_PAD);
-    let Ok(input) = port.input(pad) else {
-        panic!("pin map: pin is not on this GPIO port");
-    };
-    input
 }
 
 /// Everything [`bring_up`] prepares.
@@ -204,9 +185,9 @@ pub fn bring_up(mut inst: ral::Instances, buses: &'static mut BusStorage) -> Boa
         ),
     ];
     let faults = [
-        fault_input(&mut gpio1, pins.p20),
-        fault_input(&mut gpio1, pins.p21),
-        fault_input(&mut gpio1, pins.p22),
+        chip::pulled_up_input(&mut gpio1, pins.p20),
+        chip::pulled_up_input(&mut gpio1, pins.p21),
+        chip::pulled_up_input(&mut gpio1, pins.p22),
     ];
     // Bridges off, monitors initialised (a failed one is out of service and reported after
     // the handshake; bring-up carries on), one bus voltage each.
