@@ -13,16 +13,24 @@
 //! `Error` type, and commands that had to be changed (clamped, or non-finite replaced by
 //! zero) are reported through [`Applied`].
 
+pub mod ads1115;
+pub mod ds18b20;
 pub mod em_pwm;
 pub mod hbridge;
+pub mod ina219;
 pub mod ina226;
 pub mod lis3mdl;
+pub mod pca9685;
 pub mod stepper;
 
+pub use ads1115::Ads1115;
+pub use ds18b20::Ds18b20;
 pub use em_pwm::Electromagnet;
 pub use hbridge::HBridge;
+pub use ina219::Ina219;
 pub use ina226::Ina226;
 pub use lis3mdl::Lis3mdl;
+pub use pca9685::{Pca9685, Pca9685Channel};
 pub use stepper::{Stepper, StepperAxis, TrapezoidalProfile};
 
 /// A signed direction of motion or drive (stepper travel, H-bridge polarity).
