@@ -6,7 +6,7 @@
 //! |---|---|
 //! | [`app`] | the Omni device application: protocol, handshake, configuration, frames, status around the current loop |
 //! | [`hardware`] | the app's hardware traits over the drivers, generic over bus and pins: eight LIS3MDL ([`hardware::Magnetometers`]), three INA226 + H-bridges ([`hardware::Coils`]), the MagPen's coil monitor; shared by the Teensy binaries and the virtual devices |
-//! | [`drivers`] | LIS3MDL magnetometer (SPI), INA226 current/voltage monitor (I²C), H-bridge, step/dir stepper, electromagnet PWM |
+//! | [`drivers`] | LIS3MDL magnetometer (SPI), INA226 current/voltage monitor (I²C), H-bridge, step/dir stepper, electromagnet PWM; for the Omni-v1: PCA9685 PWM, INA219 current monitor, DS18B20 thermometer (1-Wire), ADS1115 ADC (I²C) |
 //! | [`magpen`] | MagPen's stage loop: set-points within the travel, acceleration-limited step profiles, homing, electromagnet intensity, stop on watchdog/fault |
 //! | [`safety`] | watchdog, latched faults, command clamping with reports |
 //! | [`step_timer`] | step-pulse sequencing for an output-compare timer: STEP edges and DIR changes on the planned schedule, pulse and DIR setup/hold times |

@@ -32,7 +32,10 @@ fn config_register_bits() {
         pga: Pga::V0_256,
         data_rate: DataRate::Sps8,
     };
-    assert_eq!(c.start_value(Channel::Ain2), 0x8000 | 0x6000 | 0x0A00 | 0x0100 | 0x0003);
+    assert_eq!(
+        c.start_value(Channel::Ain2),
+        0x8000 | 0x6000 | 0x0A00 | 0x0100 | 0x0003
+    );
     assert_eq!(Channel::from_index(2), Some(Channel::Ain2));
     assert_eq!(Channel::from_index(4), None);
     assert_eq!(Channel::Ain3.index(), 3);
@@ -144,6 +147,10 @@ fn bus_errors_propagate() {
     dev.start(Channel::Ain0).unwrap();
     assert_eq!(dev.read(), Err(Error::I2c(ErrorKind::Other)));
     assert_eq!(dev.read(), Err(Error::I2c(ErrorKind::Other)));
-    assert_eq!(dev.pending(), Some(Channel::Ain0), "still pending after a failed read");
+    assert_eq!(
+        dev.pending(),
+        Some(Channel::Ain0),
+        "still pending after a failed read"
+    );
     i2c.done();
 }

@@ -50,17 +50,18 @@ fn omni_v1_coil_calibration() {
     assert_eq!(ShuntRange::covering(0.24), Some(ShuntRange::Mv320));
     let c = Calibration::new(0.01, 24.0).unwrap();
     assert_eq!(c.register_value(), 5592);
-    assert!(close(c.max_measurable_current(ShuntRange::Mv320), 32.0, 1e-4));
+    assert!(close(
+        c.max_measurable_current(ShuntRange::Mv320),
+        32.0,
+        1e-4
+    ));
     assert_eq!(c.saturation_counts(ShuntRange::Mv320), 32_767);
     assert!(close(c.full_scale_current(ShuntRange::Mv320), 24.0, 0.01));
     // At ±40 mV the shunt ADC clips first: 4000 · 5592 / 4096 = 5460 counts = 4 A.
     assert_eq!(c.saturation_counts(ShuntRange::Mv40), 5460);
     assert!(close(c.full_scale_current(ShuntRange::Mv40), 4.0, 0.01));
     // The whole ±320 mV span: 32 A.
-    assert_eq!(
-        Calibration::new(0.01, 32.0).unwrap().register_value(),
-        4194
-    );
+    assert_eq!(Calibration::new(0.01, 32.0).unwrap().register_value(), 4194);
 }
 
 #[test]
@@ -69,7 +70,13 @@ fn invalid_calibrations_are_rejected() {
     assert_eq!(Calibration::new(0.01, 40.0), Err(InvalidCalibration));
     assert_eq!(ShuntRange::covering(0.4), None);
     assert_eq!(ShuntRange::covering(f32::NAN), None);
-    for (r, i) in [(0.0, 1.0), (-0.1, 1.0), (f32::NAN, 1.0), (0.1, 0.0), (0.1, -2.0)] {
+    for (r, i) in [
+        (0.0, 1.0),
+        (-0.1, 1.0),
+        (f32::NAN, 1.0),
+        (0.1, 0.0),
+        (0.1, -2.0),
+    ] {
         assert_eq!(Calibration::new(r, i), Err(InvalidCalibration), "{r} {i}");
     }
     for (r, lsb) in [

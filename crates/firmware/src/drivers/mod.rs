@@ -8,6 +8,10 @@
 //! | [`hbridge`] | sign-magnitude H-bridge (PWM + DIR, e.g. Pololu 18v17) | [`SetDutyCycle`](embedded_hal::pwm::SetDutyCycle) + [`OutputPin`](embedded_hal::digital::OutputPin) |
 //! | [`em_pwm`] | unipolar electromagnet PWM (MagPen) | [`SetDutyCycle`](embedded_hal::pwm::SetDutyCycle) |
 //! | [`stepper`] | step/dir stepper driver + trapezoidal motion profile (MagPen stage) | 2 × [`OutputPin`](embedded_hal::digital::OutputPin) + [`DelayNs`](embedded_hal::delay::DelayNs) |
+//! | [`pca9685`] | NXP PCA9685 16-channel 12-bit PWM (Omni-v1 bridges' PWM); [`Pca9685Channel`] is a [`SetDutyCycle`](embedded_hal::pwm::SetDutyCycle) per channel | [`I2c`](embedded_hal::i2c::I2c) (one device per channel on a shared bus) |
+//! | [`ina219`] | TI INA219 current / bus-voltage monitor (Omni-v1 coils, 0.01 Ω) | [`I2c`](embedded_hal::i2c::I2c) |
+//! | [`ds18b20`] | Maxim DS18B20 1-Wire thermometer (Omni-v1 coil), bit-banged, non-blocking conversion | one open-drain [`OutputPin`](embedded_hal::digital::OutputPin) + [`InputPin`](embedded_hal::digital::InputPin) + [`DelayNs`](embedded_hal::delay::DelayNs) |
+//! | [`ads1115`] | TI ADS1115 16-bit 4-channel ADC, single-shot (Omni-v1 calibration rig's analog Hall sensors) | [`I2c`](embedded_hal::i2c::I2c) |
 //!
 //! No driver allocates, panics or unwraps; bus errors come back wrapped in each module's
 //! `Error` type, and commands that had to be changed (clamped, or non-finite replaced by
