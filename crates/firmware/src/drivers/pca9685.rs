@@ -29,7 +29,9 @@
 //! anything between is `ON = 0, OFF = duty` counts.
 //!
 //! The channels assume [`Pca9685::init`] has run (it sets MODE1's auto-increment, which the
-//! four-byte channel writes rely on).
+//! four-byte channel writes rely on). With MODE2's OCH = 0 (as `init` leaves it) outputs change
+//! at the I²C STOP, so one four-byte write updates a channel atomically. Every channel turns on
+//! at count 0 (no phase staggering between channels). The OE pin is not driven by this driver.
 
 use embedded_hal::delay::DelayNs;
 use embedded_hal::i2c::I2c;
@@ -211,7 +213,11 @@ impl<I2C: I2c> Pca9685<I2C> {
         Ok(())
     }
 
-    /// Full off on all sixteen channels in one write to `ALL_LED_*` (the fault path).
+    /// Full off on all sixteen channels in one write to `ALL_LED_*` (the fault path). This
+    /// overwrites every channel's `LEDn_*` registers, so they stay off until written again;
+    /// a [`Pca9685Channel::counts`] (and an [`HBridge`](super::HBridge) above it) still holds
+    /// the duty written before, which errs on the safe side: the bridge writes its duty again
+    /// on the next command and zeroes it before a DIR change anyway.
     ///
     /// # Errors
     /// [`Error::I2c`].
