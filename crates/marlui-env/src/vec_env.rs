@@ -315,15 +315,41 @@ impl VecEnv {
         motor: &[f32],
         out: &mut BatchOut<'_>,
     ) -> Result<(), BatchError> {
+        self.step_with_final(interface, user, motor, out, None)
+    }
+
+    /// [`VecEnv::step`], and with `final_obs = Some((agent, buf))` (`buf`: `n ×
+    /// obs_dim(agent)`) the row of every environment whose episode this step ended gets
+    /// `agent`'s observation of the final state, taken before the environment resets (what
+    /// single-environment APIs call the terminal observation); other rows are not written.
+    pub fn step_with_final(
+        &mut self,
+        interface: &[i64],
+        user: &[i64],
+        motor: &[f32],
+        out: &mut BatchOut<'_>,
+        mut final_obs: Option<(Agent, &mut [f32])>,
+    ) -> Result<(), BatchError> {
         let next = self.next_turn();
-        self.check_out(out, next).map_err(|e| BatchError {
+        let out_err = |detail: String| BatchError {
             env: 0,
             error: ActionError {
                 agent: self.turn.name(),
                 expected: String::new(),
-                detail: e.0,
+                detail,
             },
-        })?;
+        };
+        self.check_out(out, next).map_err(|e| out_err(e.0))?;
+        if let Some((agent, buf)) = &final_obs {
+            let d = self.dims[agent.index()];
+            if d == 0 || buf.len() != self.envs.len() * d {
+                return Err(out_err(format!(
+                    "final observations: need a buffer of num_envs × {d} for agent {}, got {}",
+                    agent.name(),
+                    buf.len()
+                )));
+            }
+        }
         self.check_actions(interface, user, motor)?;
         let turn = self.turn;
         let l = self.iface_len;
@@ -363,6 +389,10 @@ impl VecEnv {
             out.terminated[i] = term;
             out.truncated[i] = trunc;
             if term || trunc {
+                if let Some((agent, buf)) = final_obs.as_mut() {
+                    let d = self.dims[agent.index()];
+                    env.write_obs(*agent, &mut buf[i * d..(i + 1) * d]);
+                }
                 let info = env.info();
                 env.reset(None, None);
                 self.write_row(i, next, out);

@@ -527,3 +527,72 @@ fn vec_env_matches_single_envs_and_autoresets() {
     ua[3] = 0;
     assert!(v.step(&[], &ua, &[], &mut b.out(&v, Agent::User)).is_err());
 }
+
+#[test]
+fn step_with_final_writes_the_terminal_observation_of_finished_envs_only() {
+    let (t, c) = build("character_creation", &[]).unwrap();
+    let n = 8;
+    let mut v = VecEnv::new(t.clone(), c, n).unwrap();
+    let mut twin = v.clone();
+    let mut b = Bufs::new(&v);
+    v.reset(Some(7), &mut b.out(&v, Agent::Interface)).unwrap();
+    twin.reset(Some(7), &mut b.out(&twin, Agent::Interface))
+        .unwrap();
+    let d = v.obs_dims()[Agent::Interface.index()];
+    let mut ia = vec![0i64; n * 3];
+    let mut ua = vec![0i64; n];
+    let mut finished = 0;
+    for _ in 0..200 {
+        v.sample_actions(&mut ia, &mut ua, &mut []);
+        v.step(&ia, &[], &[], &mut b.out(&v, Agent::User)).unwrap();
+        twin.step(&ia, &[], &[], &mut b.out(&twin, Agent::User))
+            .unwrap();
+        // The user's turn ends the cycle: before it, the twin's envs are in the state the
+        // final observation must show.
+        let mut before = vec![0f32; n * d];
+        let mut fin = vec![-1f32; n * d];
+        let mut twin_out = Bufs::new(&twin);
+        twin_out.obs.resize(n * d, 0.0);
+        for i in 0..n {
+            let mut e = twin.envs()[i].clone();
+            e.step_user(ua[i]).unwrap();
+            e.write_obs(Agent::Interface, &mut before[i * d..(i + 1) * d]);
+        }
+        twin.step(&[], &ua, &[], &mut twin_out.out(&twin, Agent::Interface))
+            .unwrap();
+        v.step_with_final(
+            &[],
+            &ua,
+            &[],
+            &mut b.out(&v, Agent::Interface),
+            Some((Agent::Interface, &mut fin)),
+        )
+        .unwrap();
+        // The same step as without a final-observation buffer.
+        assert_eq!(b.obs, twin_out.obs);
+        for i in 0..n {
+            let row = &fin[i * d..(i + 1) * d];
+            if b.te[i] || b.tr[i] {
+                finished += 1;
+                assert_eq!(row, &before[i * d..(i + 1) * d]);
+            } else {
+                assert!(row.iter().all(|&x| x == -1.0));
+            }
+        }
+    }
+    assert!(finished > 10, "{finished}");
+    // A final-observation buffer of the wrong length is rejected before anything moves.
+    v.step(&ia, &[], &[], &mut b.out(&v, Agent::User)).unwrap();
+    let mut short = vec![0f32; d];
+    assert!(
+        v.step_with_final(
+            &[],
+            &ua,
+            &[],
+            &mut b.out(&v, Agent::Interface),
+            Some((Agent::Interface, &mut short)),
+        )
+        .is_err()
+    );
+    assert_eq!(v.turn(), Agent::User);
+}
