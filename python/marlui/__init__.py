@@ -16,13 +16,14 @@ from marlui import _native
 from marlui.aec import MarluiAECEnv
 from marlui.parallel import MarluiParallelEnv
 from marlui.single import InterfaceEnv, UserEnv
-from marlui.vector import VectorEnv
+from marlui.vector import VecBuffers, VectorEnv
 
 __all__ = [
     "InterfaceEnv",
     "MarluiAECEnv",
     "MarluiParallelEnv",
     "UserEnv",
+    "VecBuffers",
     "VectorEnv",
     "env",
     "interface_env",

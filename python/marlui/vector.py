@@ -4,6 +4,7 @@ while Rust steps them."""
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -11,6 +12,55 @@ from gymnasium import spaces
 
 from marlui import _native
 from marlui._spaces import fresh_seed, make_space, obs_space
+
+
+@dataclass(frozen=True, eq=False)
+class VecBuffers:
+    """Preallocated output arrays of :meth:`VectorEnv.step_into` / :meth:`VectorEnv.reset_into`
+    (from :meth:`VectorEnv.buffers`, or the caller's own with these shapes and dtypes: each
+    C-contiguous, writeable, none sharing memory with another). Rust writes into them in
+    place; a call overwrites the previous call's values, so copy what must be kept.
+
+    * ``obs[agent]`` ``(n, obs_dim)`` float32 per agent: a call writes only the array of
+      the agent whose turn is next (``VectorEnv.turn`` after the call).
+    * ``final_obs[agent]`` ``(n, obs_dim)`` float32: with ``step_into(..., final_obs=agent)``
+      the rows of environments whose episode that call ended get ``agent``'s observation of
+      the final state (before the auto-reset); other rows are left as they are.
+    * ``rewards[agent]`` ``(n,)`` float32 (``"user_motor"`` only with ``learned_motor``).
+    * ``terminations``, ``truncations``, ``success`` ``(n,)`` bool; ``n_actions`` ``(n,)``
+      uint32; ``task_time`` ``(n,)`` float32 (the info fields of ``step``).
+    """
+
+    obs: dict[str, np.ndarray]
+    final_obs: dict[str, np.ndarray]
+    rewards: dict[str, np.ndarray]
+    terminations: np.ndarray
+    truncations: np.ndarray
+    n_actions: np.ndarray
+    task_time: np.ndarray
+    success: np.ndarray
+
+    def _kwargs(self, obs_agent: str) -> dict[str, Any]:
+        try:
+            obs = self.obs[obs_agent]
+        except KeyError:
+            raise ValueError(
+                f"buffers: obs has no array for agent '{obs_agent}', whose observations "
+                "this call writes"
+            ) from None
+        kw: dict[str, Any] = {
+            "obs": obs,
+            "rewards_interface": self.rewards["interface"],
+            "rewards_user": self.rewards["user"],
+            "terminations": self.terminations,
+            "truncations": self.truncations,
+            "n_actions": self.n_actions,
+            "task_time": self.task_time,
+            "success": self.success,
+        }
+        if "user_motor" in self.rewards:
+            kw["rewards_motor"] = self.rewards["user_motor"]
+        return kw
 
 
 class VectorEnv:
@@ -34,6 +84,10 @@ class VectorEnv:
       the turn that ends a cycle and are 0 otherwise; one call = ``num_envs`` agent-steps.
     * ``reset(seed=s)`` gives environment ``i`` a seed derived from ``(s, i)``, so a run is
       reproducible; ``sample_actions()`` draws from the vector env's own seeded generator.
+    * Zero-copy stepping for trainers that own their buffers: ``out = v.buffers()`` once,
+      then ``v.reset_into(out, seed)`` and ``v.step_into(actions, out)`` write the same
+      results as ``reset`` / ``step`` into ``out``'s arrays in place (no allocation per
+      call); see :class:`VecBuffers`.
     """
 
     def __init__(
@@ -132,6 +186,64 @@ class VectorEnv:
         if turn == "user":
             return self._native.step(user=self._array(actions, turn, True))
         return self._native.step(motor=self._array(actions, turn, False))
+
+    def buffers(self) -> VecBuffers:
+        """Fresh zeroed output arrays for :meth:`step_into` / :meth:`reset_into` (allocate
+        once, reuse for every call)."""
+        n = self.num_envs
+        dims = {a: int(self._native.obs_dim(a)) for a in self.agents}
+        return VecBuffers(
+            obs={a: np.zeros((n, d), np.float32) for a, d in dims.items()},
+            final_obs={a: np.zeros((n, d), np.float32) for a, d in dims.items()},
+            rewards={a: np.zeros(n, np.float32) for a in self.agents},
+            terminations=np.zeros(n, np.bool_),
+            truncations=np.zeros(n, np.bool_),
+            n_actions=np.zeros(n, np.uint32),
+            task_time=np.zeros(n, np.float32),
+            success=np.zeros(n, np.bool_),
+        )
+
+    def reset_into(self, out: VecBuffers, seed: int | None = None) -> None:
+        """:meth:`reset` into ``out`` (writes ``out.obs["interface"]``; rewards 0, flags
+        false, the info fields of the new episodes)."""
+        if seed is None and not self._seeded:
+            seed = fresh_seed()
+        self._native.reset_into(**out._kwargs("interface"), seed=seed)
+        self._seeded = True
+
+    def step_into(
+        self,
+        actions: Mapping[str, Any],
+        out: VecBuffers,
+        final_obs: str | None = None,
+    ) -> str:
+        """:meth:`step` into ``out``'s arrays, zero-copy; returns the agent whose
+        observations were written (``out.obs[that agent]``, the new ``turn``).
+
+        ``final_obs=agent`` also writes ``agent``'s observation of the final state of every
+        environment the step finished into ``out.final_obs[agent]`` (the terminal
+        observation of single-agent APIs). A bad action is a ``ValueError`` as in
+        :meth:`step`; a buffer of the wrong type or dtype a ``TypeError``, of the wrong
+        shape, layout, read-only or sharing memory with another a ``ValueError``, each
+        naming the buffer and what it must be; then no environment has moved."""
+        turn = self._native.turn
+        nxt = self._native.next_turn
+        kw = out._kwargs(nxt)
+        if final_obs is not None:
+            if final_obs not in out.final_obs:
+                raise ValueError(
+                    f"final_obs must be one of {sorted(out.final_obs)}, got {final_obs!r}"
+                )
+            kw["final_agent"] = final_obs
+            kw["final_obs"] = out.final_obs[final_obs]
+        if turn == "interface":
+            kw["interface"] = self._array(actions, turn, True)
+        elif turn == "user":
+            kw["user"] = self._array(actions, turn, True)
+        else:
+            kw["motor"] = self._array(actions, turn, False)
+        self._native.step_into(**kw)
+        return str(nxt)
 
     def observe(self, agent: str) -> np.ndarray:
         """``agent``'s current observation of every environment, ``(n, d)`` float32."""

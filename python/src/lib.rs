@@ -19,10 +19,10 @@ use marlui_env::{
 };
 use numpy::ndarray::Array3;
 use numpy::{
-    IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
-    PyUntypedArrayMethods,
+    Element, IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayDyn, PyArrayMethods,
+    PyReadonlyArray1, PyReadonlyArray2, PyReadwriteArrayDyn, PyUntypedArray, PyUntypedArrayMethods,
 };
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
@@ -699,6 +699,64 @@ fn actions_dict(
     Ok(d)
 }
 
+/// A caller-owned output buffer, checked: a writeable C-contiguous numpy array of `T`
+/// (`dtype` names it) and shape `shape`. Wrong type or dtype → `TypeError`, wrong shape,
+/// layout, a read-only array or one that aliases another buffer of the call → `ValueError`;
+/// each names the buffer and what it must be.
+fn out_buffer<'py, T: Element>(
+    name: &str,
+    obj: &Bound<'py, PyAny>,
+    shape: &[usize],
+    dtype: &str,
+) -> PyResult<PyReadwriteArrayDyn<'py, T>> {
+    let want = || format!("a writeable C-contiguous {dtype} numpy array of shape {shape:?}");
+    let Ok(untyped) = obj.cast::<PyUntypedArray>() else {
+        let ty = obj
+            .get_type()
+            .name()
+            .map_or_else(|_| "?".to_string(), |n| n.to_string());
+        return Err(PyTypeError::new_err(format!(
+            "buffer '{name}': got {ty}, need {}",
+            want()
+        )));
+    };
+    let Ok(arr) = obj.cast::<PyArrayDyn<T>>() else {
+        return Err(PyTypeError::new_err(format!(
+            "buffer '{name}': dtype {}, need {}",
+            untyped.dtype(),
+            want()
+        )));
+    };
+    if arr.shape() != shape {
+        return Err(PyValueError::new_err(format!(
+            "buffer '{name}': shape {:?}, need {}",
+            arr.shape(),
+            want()
+        )));
+    }
+    if !arr.is_c_contiguous() {
+        return Err(PyValueError::new_err(format!(
+            "buffer '{name}': not C-contiguous, need {}",
+            want()
+        )));
+    }
+    arr.try_readwrite().map_err(|e| {
+        PyValueError::new_err(format!(
+            "buffer '{name}': {}, need {} not shared with another buffer of the call",
+            match e {
+                numpy::BorrowError::NotWriteable => "read-only",
+                _ => "aliases another buffer",
+            },
+            want()
+        ))
+    })
+}
+
+/// The slice of a checked (C-contiguous) buffer.
+fn slice_of<'a, T: Element>(a: &'a mut PyReadwriteArrayDyn<'_, T>) -> PyResult<&'a mut [T]> {
+    a.as_slice_mut().map_err(value_err)
+}
+
 /// Many environments stepped in one call.
 #[pyclass(module = "marlui._native", name = "VecEnv")]
 pub struct PyVecEnv {
@@ -784,6 +842,142 @@ impl<'py> Outs<'py> {
         d.set_item(intern!(py, "success"), &self.su)?;
         Ok(d)
     }
+}
+
+impl PyVecEnv {
+    /// The acting agent's actions as slices (the others empty), shape-checked.
+    fn action_slices<'a>(
+        &self,
+        interface: &'a Option<PyReadonlyArray2<'_, i64>>,
+        user: &'a Option<PyReadonlyArray1<'_, i64>>,
+        motor: &'a Option<PyReadonlyArray2<'_, f32>>,
+    ) -> PyResult<(&'a [i64], &'a [i64], &'a [f32])> {
+        let n = self.venv.len();
+        let l = self.venv.interface_len();
+        let turn = self.venv.turn();
+        let e0 = &self.venv.envs()[0];
+        let shape_err = |got: &[usize], want: String| {
+            value_err(ActionError {
+                agent: turn.name(),
+                expected: e0.action_space(turn).to_string(),
+                detail: format!("array of shape {got:?}, need {want}"),
+            })
+        };
+        let missing = || {
+            value_err(ActionError {
+                agent: turn.name(),
+                expected: e0.action_space(turn).to_string(),
+                detail: "missing: it is this agent's turn".into(),
+            })
+        };
+        let (mut ia, mut ua, mut ma): (&[i64], &[i64], &[f32]) = (&[], &[], &[]);
+        match turn {
+            Agent::Interface => {
+                let a = interface.as_ref().ok_or_else(missing)?;
+                if a.shape() != [n, l] {
+                    return Err(shape_err(a.shape(), format!("({n}, {l})")));
+                }
+                ia = a.as_slice().map_err(value_err)?;
+            }
+            Agent::User => {
+                let a = user.as_ref().ok_or_else(missing)?;
+                if a.shape() != [n] {
+                    return Err(shape_err(a.shape(), format!("({n},)")));
+                }
+                ua = a.as_slice().map_err(value_err)?;
+            }
+            Agent::UserMotor => {
+                let a = motor.as_ref().ok_or_else(missing)?;
+                if a.shape() != [n, 3] {
+                    return Err(shape_err(a.shape(), format!("({n}, 3)")));
+                }
+                ma = a.as_slice().map_err(value_err)?;
+            }
+        }
+        Ok((ia, ua, ma))
+    }
+
+    /// Runs `f` with the GIL released on the caller's buffers (checked by [`out_buffer`]):
+    /// `obs` for `obs_agent`, and `final_obs` for `final_agent` when given.
+    fn with_buffers<R: Send>(
+        &mut self,
+        py: Python<'_>,
+        obs_agent: Agent,
+        bufs: &OutArgs<'_, '_>,
+        final_obs: Option<(Agent, &Bound<'_, PyAny>)>,
+        f: impl FnOnce(&mut VecEnv, &mut BatchOut<'_>, Option<(Agent, &mut [f32])>) -> R + Send,
+    ) -> PyResult<R> {
+        let n = self.venv.len();
+        let m = if self.venv.learned_motor() { n } else { 0 };
+        let d = self.venv.obs_dims()[obs_agent.index()];
+        let obs_name = format!("obs['{}']", obs_agent.name());
+        let mut obs = out_buffer::<f32>(&obs_name, bufs.obs, &[n, d], "float32")?;
+        let mut ri = out_buffer::<f32>("rewards['interface']", bufs.ri, &[n], "float32")?;
+        let mut ru = out_buffer::<f32>("rewards['user']", bufs.ru, &[n], "float32")?;
+        let mut rm = match bufs.rm {
+            Some(a) => Some(out_buffer::<f32>(
+                "rewards['user_motor']",
+                a,
+                &[m],
+                "float32",
+            )?),
+            None if m == 0 => None,
+            None => {
+                return Err(PyValueError::new_err(format!(
+                    "buffer 'rewards['user_motor']': missing, need a float32 array of shape \
+                     [{m}] (learned_motor is on)"
+                )));
+            }
+        };
+        let mut te = out_buffer::<bool>("terminations", bufs.te, &[n], "bool")?;
+        let mut tr = out_buffer::<bool>("truncations", bufs.tr, &[n], "bool")?;
+        let mut na = out_buffer::<u32>("n_actions", bufs.na, &[n], "uint32")?;
+        let mut tt = out_buffer::<f32>("task_time", bufs.tt, &[n], "float32")?;
+        let mut su = out_buffer::<bool>("success", bufs.su, &[n], "bool")?;
+        let mut fin = match final_obs {
+            Some((a, obj)) => {
+                let fd = self.venv.obs_dims()[a.index()];
+                let name = format!("final_obs['{}']", a.name());
+                Some((a, out_buffer::<f32>(&name, obj, &[n, fd], "float32")?))
+            }
+            None => None,
+        };
+        let mut empty: [f32; 0] = [];
+        let mut out = BatchOut {
+            obs: slice_of(&mut obs)?,
+            obs_zeroed: false,
+            reward_interface: slice_of(&mut ri)?,
+            reward_user: slice_of(&mut ru)?,
+            reward_motor: match rm.as_mut() {
+                Some(a) => slice_of(a)?,
+                None => &mut empty,
+            },
+            terminated: slice_of(&mut te)?,
+            truncated: slice_of(&mut tr)?,
+            n_actions: slice_of(&mut na)?,
+            task_time: slice_of(&mut tt)?,
+            success: slice_of(&mut su)?,
+        };
+        let fin = match fin.as_mut() {
+            Some((a, buf)) => Some((*a, slice_of(buf)?)),
+            None => None,
+        };
+        let venv = &mut self.venv;
+        Ok(py.detach(move || f(venv, &mut out, fin)))
+    }
+}
+
+/// The caller's output buffers of one `step_into` / `reset_into` call.
+struct OutArgs<'a, 'py> {
+    obs: &'a Bound<'py, PyAny>,
+    ri: &'a Bound<'py, PyAny>,
+    ru: &'a Bound<'py, PyAny>,
+    rm: Option<&'a Bound<'py, PyAny>>,
+    te: &'a Bound<'py, PyAny>,
+    tr: &'a Bound<'py, PyAny>,
+    na: &'a Bound<'py, PyAny>,
+    tt: &'a Bound<'py, PyAny>,
+    su: &'a Bound<'py, PyAny>,
 }
 
 #[pymethods]
@@ -888,48 +1082,7 @@ impl PyVecEnv {
         Bound<'py, PyDict>,
         Bound<'py, PyDict>,
     )> {
-        let n = self.venv.len();
-        let l = self.venv.interface_len();
-        let turn = self.venv.turn();
-        let e0 = &self.venv.envs()[0];
-        let shape_err = |got: &[usize], want: String| {
-            value_err(ActionError {
-                agent: turn.name(),
-                expected: e0.action_space(turn).to_string(),
-                detail: format!("array of shape {got:?}, need {want}"),
-            })
-        };
-        let missing = || {
-            value_err(ActionError {
-                agent: turn.name(),
-                expected: e0.action_space(turn).to_string(),
-                detail: "missing: it is this agent's turn".into(),
-            })
-        };
-        let (mut ia, mut ua, mut ma): (&[i64], &[i64], &[f32]) = (&[], &[], &[]);
-        match turn {
-            Agent::Interface => {
-                let a = interface.as_ref().ok_or_else(missing)?;
-                if a.shape() != [n, l] {
-                    return Err(shape_err(a.shape(), format!("({n}, {l})")));
-                }
-                ia = a.as_slice().map_err(value_err)?;
-            }
-            Agent::User => {
-                let a = user.as_ref().ok_or_else(missing)?;
-                if a.shape() != [n] {
-                    return Err(shape_err(a.shape(), format!("({n},)")));
-                }
-                ua = a.as_slice().map_err(value_err)?;
-            }
-            Agent::UserMotor => {
-                let a = motor.as_ref().ok_or_else(missing)?;
-                if a.shape() != [n, 3] {
-                    return Err(shape_err(a.shape(), format!("({n}, 3)")));
-                }
-                ma = a.as_slice().map_err(value_err)?;
-            }
-        }
+        let (ia, ua, ma) = self.action_slices(&interface, &user, &motor)?;
         let learned = self.venv.learned_motor();
         let outs = Outs::new(py, &self.venv, self.venv.next_turn());
         let venv = &mut self.venv;
@@ -950,6 +1103,107 @@ impl PyVecEnv {
             trunc.set_item("user_motor", &outs.tr)?;
         }
         Ok((outs.obs_dict(py)?, rew, term, trunc, outs.info_dict(py)?))
+    }
+
+    /// `reset`, writing into the caller's buffers (zero-copy, GIL released): `obs` is the
+    /// interface's `(n, d)` float32 array; the others as in `step_into`. Rewards and flags
+    /// are set to 0 / false.
+    #[pyo3(signature = (obs, rewards_interface, rewards_user, terminations, truncations,
+        n_actions, task_time, success, rewards_motor = None, seed = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn reset_into<'py>(
+        &mut self,
+        py: Python<'py>,
+        obs: &Bound<'py, PyAny>,
+        rewards_interface: &Bound<'py, PyAny>,
+        rewards_user: &Bound<'py, PyAny>,
+        terminations: &Bound<'py, PyAny>,
+        truncations: &Bound<'py, PyAny>,
+        n_actions: &Bound<'py, PyAny>,
+        task_time: &Bound<'py, PyAny>,
+        success: &Bound<'py, PyAny>,
+        rewards_motor: Option<&Bound<'py, PyAny>>,
+        seed: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<()> {
+        let s = parse_seed(seed)?;
+        let bufs = OutArgs {
+            obs,
+            ri: rewards_interface,
+            ru: rewards_user,
+            rm: rewards_motor,
+            te: terminations,
+            tr: truncations,
+            na: n_actions,
+            tt: task_time,
+            su: success,
+        };
+        self.with_buffers(py, Agent::Interface, &bufs, None, |v, o, _| v.reset(s, o))?
+            .map_err(config_err)
+    }
+
+    /// `step`, writing into the caller's buffers (zero-copy, GIL released) instead of new
+    /// arrays: `obs` `(n, d)` float32 for the agent whose turn is next (`next_turn`),
+    /// `rewards_*`, `task_time` `(n,)` float32, `terminations`, `truncations`, `success`
+    /// `(n,)` bool, `n_actions` `(n,)` uint32, `rewards_motor` only with the learned motor
+    /// level. With `final_agent` and `final_obs` (`(n, obs_dim(final_agent))` float32), the
+    /// rows of environments whose episode this step ended get `final_agent`'s observation of
+    /// the final state (before the reset); other rows are left as they are. A bad buffer is
+    /// a `TypeError` (type, dtype) or `ValueError` (shape, layout, read-only, aliasing)
+    /// naming it; then nothing has moved.
+    #[pyo3(signature = (obs, rewards_interface, rewards_user, terminations, truncations,
+        n_actions, task_time, success, rewards_motor = None, interface = None, user = None,
+        motor = None, final_agent = None, final_obs = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn step_into<'py>(
+        &mut self,
+        py: Python<'py>,
+        obs: &Bound<'py, PyAny>,
+        rewards_interface: &Bound<'py, PyAny>,
+        rewards_user: &Bound<'py, PyAny>,
+        terminations: &Bound<'py, PyAny>,
+        truncations: &Bound<'py, PyAny>,
+        n_actions: &Bound<'py, PyAny>,
+        task_time: &Bound<'py, PyAny>,
+        success: &Bound<'py, PyAny>,
+        rewards_motor: Option<&Bound<'py, PyAny>>,
+        interface: Option<PyReadonlyArray2<'py, i64>>,
+        user: Option<PyReadonlyArray1<'py, i64>>,
+        motor: Option<PyReadonlyArray2<'py, f32>>,
+        final_agent: Option<&str>,
+        final_obs: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<()> {
+        let fin = match (final_agent, final_obs) {
+            (Some(a), Some(buf)) => Some((agent_of(&self.venv.envs()[0], a)?, buf)),
+            (None, None) => None,
+            _ => {
+                return Err(PyValueError::new_err(
+                    "final_agent and final_obs go together: give both or neither",
+                ));
+            }
+        };
+        let (ia, ua, ma) = self.action_slices(&interface, &user, &motor)?;
+        let bufs = OutArgs {
+            obs,
+            ri: rewards_interface,
+            ru: rewards_user,
+            rm: rewards_motor,
+            te: terminations,
+            tr: truncations,
+            na: n_actions,
+            tt: task_time,
+            su: success,
+        };
+        let next = self.venv.next_turn();
+        self.with_buffers(py, next, &bufs, fin, |v, o, f| {
+            v.step_with_final(ia, ua, ma, o, f)
+        })?
+        .map_err(batch_err)
+    }
+
+    /// The agent whose observations the next `step` writes.
+    #[getter]
+    fn next_turn(&self) -> &'static str {
+        self.venv.next_turn().name()
     }
 
     /// The reference policies' actions for every environment from its current state:
