@@ -8,7 +8,10 @@ agent learns on a Gymnasium single-agent view of the same environments, the othe
 * ``--agent user``: ``marlui.user_env``, the user learns against a fixed interface
   (``--interface-policy`` static, random or oracle).
 
-SB3's ``PPO("MlpPolicy")`` over ``--num-envs`` copies in a ``DummyVecEnv`` (one process),
+SB3's ``PPO("MlpPolicy")`` over ``--num-envs`` copies, by default in
+``marlui.sb3_vecenv.BatchedVecEnv`` (``--vec batched``: every environment in a few batched
+Rust calls per step, the fixed partner's turns included) or, with ``--vec dummy``, in SB3's
+``DummyVecEnv`` of single-agent Gymnasium views with ``Monitor`` (one Python env per copy),
 ReLU networks with separate policy and value nets of ``--hidden`` sizes (the thesis's by
 default), gamma 0.9 as the RLlib path, torch at one thread. RUN_DIR gets ``config.json``
 (the settings; ``--resume`` reads them back), ``sb3/model.zip`` (the SB3 model; ``--resume``
@@ -38,6 +41,7 @@ AGENTS = ("interface", "user")
 #: the task names, as the native module defines them (`marlui-env`'s `TASKS`)
 TASKS = tuple(_native.tasks())
 INTERFACE_POLICIES = ("static", "random", "oracle")
+VEC_KINDS = ("batched", "dummy")
 MODEL = "sb3/model.zip"
 
 #: the thesis's network sizes (interface 2 x 256 ReLU, user 3 x 512 ReLU)
@@ -51,6 +55,7 @@ DEFAULTS: dict[str, Any] = {
     "env_config": {},
     "seed": 0,
     "num_envs": 8,
+    "vec": "batched",  # batched (marlui.sb3_vecenv.BatchedVecEnv) or dummy (DummyVecEnv)
     "hidden": None,  # HIDDEN[agent]
     "activation": "relu",
     # PPO (SB3 names); gamma and lambda as the RLlib path (python/README.md "Training")
@@ -107,6 +112,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--num-envs", type=int, default=None, metavar="K", help="environments (8)"
+    )
+    p.add_argument(
+        "--vec",
+        choices=VEC_KINDS,
+        default=None,
+        help="vectorisation: batched (one batched Rust call per turn, default) or dummy "
+        "(SB3's DummyVecEnv of single-agent views, for comparison)",
     )
     p.add_argument("--seed", type=int, default=None, help="seed (default 0)")
     p.add_argument(
@@ -198,6 +210,7 @@ def settings(args: argparse.Namespace) -> dict[str, Any]:
     over = {
         "seed": args.seed,
         "num_envs": args.num_envs,
+        "vec": args.vec,
         "learning_rate": args.lr,
         "n_steps": args.n_steps,
         "batch_size": args.batch_size,
@@ -243,12 +256,26 @@ def settings(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def make_env(cfg: dict[str, Any], n: int, seed: int) -> Any:
-    """``n`` copies of the agent's single-agent view in SB3's ``DummyVecEnv`` (with SB3's
-    ``Monitor``), seeded ``seed, seed + 1, …``."""
+    """``n`` copies of the agent's single-agent view: with ``cfg["vec"] == "batched"`` a
+    ``marlui.sb3_vecenv.BatchedVecEnv`` seeded ``seed`` (environment ``i`` from ``(seed,
+    i)``), with ``"dummy"`` SB3's ``DummyVecEnv`` (with SB3's ``Monitor``), seeded ``seed,
+    seed + 1, …``."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     import marlui
+
+    if cfg.get("vec", "batched") == "batched":
+        from marlui.sb3_vecenv import batched_env
+
+        return batched_env(
+            cfg["agent"],
+            cfg["task"],
+            n,
+            cfg.get("interface_policy") or "static",
+            seed=seed,
+            config=dict(cfg["env_config"]),
+        )
 
     if cfg["agent"] == "interface":
         fn: Any = marlui.interface_env
