@@ -1,8 +1,11 @@
 """Agent-steps per second of the marlui environments against the pure-Python peer.
 
 Run: ``.venv/bin/python -m python.bench.marlui_bench`` from the repository root (options:
-``--rounds``, ``--seconds``, ``--num-envs``). Pinned to one CPU; the variants are measured in
-interleaved rounds and the medians reported, because the machine is shared and noisy.
+``--rounds``, ``--seconds``, ``--num-envs``, ``--rust-bin``). Pinned to one CPU; the variants
+are measured in interleaved rounds and the medians reported, because the machine is shared and
+noisy. ``vector_env`` is measured twice: ``step`` (new output arrays every call) and
+``step_into`` (reused buffers from ``VectorEnv.buffers()``); with ``--rust-bin`` the Rust-only
+``vec_throughput`` example (reused buffers, no Python) runs once per round too, as the floor.
 
 Each round alternates the variants in short slices (``SLICES`` per round), so that the load
 of the shared machine hits all of them alike. One agent-step is one agent's action applied by
@@ -70,6 +73,43 @@ class VectorRunner:
         return calls * self.per_call, elapsed
 
 
+class BufferRunner(VectorRunner):
+    """``vector_env.step_into`` into one set of reused buffers (``VectorEnv.buffers``),
+    the same pre-drawn actions as :class:`VectorRunner`."""
+
+    def __init__(self, num_envs: int) -> None:
+        super().__init__(num_envs)
+        self.out = self.v.buffers()
+
+    def run(self, seconds: float) -> tuple[int, float]:
+        calls = 0
+        v, out = self.v, self.out
+        t0 = time.perf_counter()
+        while (elapsed := time.perf_counter() - t0) < seconds:
+            for a in self.pool:
+                v.step_into(a, out)
+            calls += len(self.pool)
+        return calls * self.per_call, elapsed
+
+
+def rust_only(binary: str, num_envs: int, seconds: float) -> float:
+    """Agent-steps/s of the Rust-only ``vec_throughput`` example (reused buffers), run on
+    the pinned CPU."""
+    import re
+    import subprocess
+
+    text = subprocess.run(
+        [binary, str(num_envs), str(seconds)],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
+    m = re.search(r"([0-9.]+) M agent-steps/s", text)
+    if m is None:
+        raise RuntimeError(f"unexpected vec_throughput output: {text!r}")
+    return float(m.group(1)) * 1e6
+
+
 class LoopRunner:
     """One environment stepped with a pool of valid random actions; an episode that ends
     (termination or truncation) is reset inside the timing."""
@@ -103,6 +143,13 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--seconds", type=float, default=2.0, help="per variant and round")
     ap.add_argument("--num-envs", type=int, nargs="+", default=[256, 4096, 65536])
+    ap.add_argument(
+        "--rust-bin",
+        default=None,
+        metavar="PATH",
+        help="the built vec_throughput example (target/release/examples/vec_throughput): "
+        "measured once per round for each --num-envs, after the Python variants",
+    )
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         cpu = min(os.sched_getaffinity(0))
@@ -111,12 +158,18 @@ def main() -> None:
     print(f"python {platform.python_version()}, numpy {np.__version__}")
     makers: dict[str, Callable[[], Any]] = {
         **{f"vector_env n={n}": (lambda n=n: VectorRunner(n)) for n in args.num_envs},
+        **{
+            f"vector_env n={n} step_into": (lambda n=n: BufferRunner(n))
+            for n in args.num_envs
+        },
         "parallel_env": lambda: LoopRunner(
             lambda: marlui.parallel_env("character_creation")
         ),
         "pure Python": lambda: LoopRunner(PurePythonCharacterCreation),
     }
     results: dict[str, list[float]] = {k: [] for k in makers}
+    if args.rust_bin:
+        results.update({f"Rust vec_throughput n={n}": [] for n in args.num_envs})
     for r in range(args.rounds):
         # Variants alternate in short slices so that load changes hit all of them alike.
         runners = {k: m() for k, m in makers.items()}
@@ -128,6 +181,10 @@ def main() -> None:
                 totals[k][1] += el
         for k, (steps, el) in totals.items():
             results[k].append(steps / el)
+        if args.rust_bin:
+            for n in args.num_envs:
+                rate = rust_only(args.rust_bin, n, args.seconds)
+                results[f"Rust vec_throughput n={n}"].append(rate)
         print(
             f"round {r + 1}: "
             + ", ".join(f"{k} {v[-1]:,.0f}" for k, v in results.items())
