@@ -63,6 +63,7 @@ def test_sb3_run_writes_model_export_and_logs(run_dir: Path) -> None:
     cfg = json.loads((run_dir / "config.json").read_text())
     assert cfg["agent"] == "interface" and cfg["gamma"] == 0.9
     assert cfg["hidden"] == [32, 32] and cfg["num_envs"] == 8
+    assert cfg["vec"] == "batched"
     rows = _rows(run_dir)
     assert [r["env_steps"] for r in rows] == [2048]
     assert rows[0]["episodes"] > 0 and 0 <= rows[0]["success_rate"] <= 1
@@ -204,3 +205,15 @@ def test_sb3_export_only_rewrites_the_export(run_dir: Path, tmp_path: Path) -> N
         for k in a.files:
             np.testing.assert_array_equal(a[k], b[k])
     assert cli.main(["sb3", "--out", str(tmp_path / "none"), "--export-only"]) == 1
+
+
+def test_sb3_vec_dummy_is_kept_for_comparison(tmp_path: Path) -> None:
+    _need("stable_baselines3")
+    out = tmp_path / "dummy"
+    rc = cli.main(["sb3", "--agent", "user", "--vec", "dummy", "--out", str(out),
+                   "--timesteps", "512", "--n-steps", "64", "--batch-size", "128",
+                   *SMALL])  # fmt: skip
+    assert rc == 0
+    assert json.loads((out / "config.json").read_text())["vec"] == "dummy"
+    (row,) = _rows(out)
+    assert row["env_steps"] == 512 and row["episodes"] > 0
