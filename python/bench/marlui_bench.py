@@ -5,7 +5,8 @@ Run: ``.venv/bin/python -m python.bench.marlui_bench`` from the repository root 
 are measured in interleaved rounds and the medians reported, because the machine is shared and
 noisy. ``vector_env`` is measured twice: ``step`` (new output arrays every call) and
 ``step_into`` (reused buffers from ``VectorEnv.buffers()``); with ``--rust-bin`` the Rust-only
-``vec_throughput`` example (reused buffers, no Python) runs once per round too, as the floor.
+``vec_throughput`` example (reused buffers, no Python) runs in every slice too (a process per
+slice; its own timing excludes start-up), as the floor.
 
 Each round alternates the variants in short slices (``SLICES`` per round), so that the load
 of the shared machine hits all of them alike. One agent-step is one agent's action applied by
@@ -148,7 +149,7 @@ def main() -> None:
         default=None,
         metavar="PATH",
         help="the built vec_throughput example (target/release/examples/vec_throughput): "
-        "measured once per round for each --num-envs, after the Python variants",
+        "run for each --num-envs in every slice of every round, after the Python variants",
     )
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
@@ -174,17 +175,21 @@ def main() -> None:
         # Variants alternate in short slices so that load changes hit all of them alike.
         runners = {k: m() for k, m in makers.items()}
         totals = {k: [0, 0.0] for k in makers}
+        rust = {n: [0.0, 0.0] for n in args.num_envs} if args.rust_bin else {}
         for _ in range(SLICES):
             for k, runner in runners.items():
                 steps, el = runner.run(args.seconds / SLICES)
                 totals[k][0] += steps
                 totals[k][1] += el
+            for n, acc in rust.items():
+                # A slice of the same length: rate × time, summed like the others.
+                rate = rust_only(str(args.rust_bin), n, args.seconds / SLICES)
+                acc[0] += rate * args.seconds / SLICES
+                acc[1] += args.seconds / SLICES
         for k, (steps, el) in totals.items():
             results[k].append(steps / el)
-        if args.rust_bin:
-            for n in args.num_envs:
-                rate = rust_only(args.rust_bin, n, args.seconds)
-                results[f"Rust vec_throughput n={n}"].append(rate)
+        for n, (steps, el) in rust.items():
+            results[f"Rust vec_throughput n={n}"].append(steps / el)
         print(
             f"round {r + 1}: "
             + ", ".join(f"{k} {v[-1]:,.0f}" for k, v in results.items())
@@ -200,6 +205,18 @@ def main() -> None:
             f"| {k} | {statistics.median(v):,.0f} | {min(v):,.0f}–{max(v):,.0f} "
             f"| {statistics.median(ratios):,.1f}× |"
         )
+    # step_into against step and against the Rust floor, per round (same load).
+    for n in args.num_envs:
+        into = results[f"vector_env n={n} step_into"]
+        peers = [f"vector_env n={n}"]
+        if args.rust_bin:
+            peers.append(f"Rust vec_throughput n={n}")
+        for peer in peers:
+            r = [a / b for a, b in zip(into, results[peer], strict=True)]
+            print(
+                f"step_into n={n} / {peer}: median {statistics.median(r):.3f} "
+                f"(rounds {', '.join(f'{x:.3f}' for x in r)})"
+            )
 
 
 if __name__ == "__main__":

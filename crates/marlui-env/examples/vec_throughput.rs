@@ -34,18 +34,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         };
     }
     v.reset(Some(0), &mut out!(&mut oi))?;
-    let mut ia = vec![0i64; n * v.interface_len()];
-    let mut ua = vec![0i64; n];
-    v.sample_actions(&mut ia, &mut ua, &mut []);
+    // A pool of 8 random action sets drawn before timing, cycled (as python/bench does).
+    let pool: Vec<(Vec<i64>, Vec<i64>)> = (0..8)
+        .map(|_| {
+            let mut ia = vec![0i64; n * v.interface_len()];
+            let mut ua = vec![0i64; n];
+            v.sample_actions(&mut ia, &mut ua, &mut []);
+            (ia, ua)
+        })
+        .collect();
     let t0 = Instant::now();
     let mut calls = 0u64;
     while t0.elapsed().as_secs_f64() < secs {
-        for _ in 0..16 {
+        for (ia, ua) in pool.iter().chain(&pool) {
             // Alternate turns: the interface's call writes user observations and vice versa.
             if turn_user {
-                v.step(&ia, &ua, &[], &mut out!(&mut oi))?;
+                v.step(ia, ua, &[], &mut out!(&mut oi))?;
             } else {
-                v.step(&ia, &ua, &[], &mut out!(&mut ou))?;
+                v.step(ia, ua, &[], &mut out!(&mut ou))?;
             }
             turn_user = !turn_user;
         }
