@@ -3,12 +3,15 @@
 ``interface_env`` / ``user_env`` (what ``marlui sb3 --vec batched|dummy`` builds).
 
 Run from the repository root: ``.venv/bin/python -m python.bench.sb3_vecenv_bench``
-(options ``--rounds``, ``--num-envs``, ``--agent``, ``--steps``, ``--learn-steps``). Pinned
+(options ``--rounds``, ``--num-envs``, ``--agent``, ``--steps``, ``--rollouts``,
+``--learn-steps``). Pinned
 to one CPU, torch at one thread (after one untimed warm-up ``learn``); the two vectorisations
 alternate within each round, in alternating order, and the medians over rounds are reported. Two figures per vectorisation:
 
 * ``env``: ``step_async`` + ``step_wait`` with actions drawn from the action space before
   timing (the environments' own cost as SB3 sees it, infos and auto-reset included);
+* ``collect``: PPO's ``collect_rollouts`` for ``--rollouts`` rollouts of 256 steps per
+  environment (the policy's forward pass, the environments, the rollout buffer; no update);
 * ``learn``: ``PPO("MlpPolicy").learn`` for ``--learn-steps`` environment steps (rollout
   collection with the policy's forward pass, plus the updates) with ``marlui sb3``'s
   defaults except a small network (64, 64) and ``n_epochs`` 4, steps per second of wall time.
@@ -53,17 +56,15 @@ def env_rate(agent: str, vec: str, n: int, steps: int) -> float:
     return calls * n / el
 
 
-def learn_rate(agent: str, vec: str, n: int, steps: int) -> float:
-    """``model.learn`` environment steps per second of wall time."""
+def _model(agent: str, vec: str, n: int) -> Any:
     import torch
     from stable_baselines3 import PPO
 
     torch.set_num_threads(1)
     cfg = _cfg(agent, vec)
-    venv = make_env(cfg, n, 0)
-    model = PPO(
+    return PPO(
         "MlpPolicy",
-        venv,
+        make_env(cfg, n, 0),
         n_steps=int(cfg["n_steps"]),
         batch_size=int(cfg["batch_size"]),
         n_epochs=4,
@@ -73,6 +74,28 @@ def learn_rate(agent: str, vec: str, n: int, steps: int) -> float:
         device="cpu",
         verbose=0,
     )
+
+
+def collect_rate(agent: str, vec: str, n: int, rollouts: int) -> float:
+    """PPO's rollout collection (``collect_rollouts``: the policy's forward pass, the
+    environments, the rollout buffer) in environment steps per second, no updates."""
+    model = _model(agent, vec, n)
+    _, callback = model._setup_learn(total_timesteps=10**9, callback=None)
+    callback.on_training_start(locals(), globals())
+    t0 = time.perf_counter()
+    for _ in range(rollouts):
+        model.collect_rollouts(
+            model.env, callback, model.rollout_buffer, n_rollout_steps=model.n_steps
+        )
+    el = time.perf_counter() - t0
+    model.env.close()
+    return rollouts * model.n_steps * n / el
+
+
+def learn_rate(agent: str, vec: str, n: int, steps: int) -> float:
+    """``model.learn`` environment steps per second of wall time."""
+    model = _model(agent, vec, n)
+    venv = model.env
     t0 = time.perf_counter()
     model.learn(total_timesteps=steps)
     el = time.perf_counter() - t0
@@ -87,6 +110,12 @@ def main() -> None:
     ap.add_argument("--num-envs", type=int, nargs="+", default=[8, 64])
     ap.add_argument("--agent", choices=("interface", "user"), default="interface")
     ap.add_argument("--steps", type=int, default=200_000, help="env figure: steps")
+    ap.add_argument(
+        "--rollouts",
+        type=int,
+        default=2,
+        help="collect figure: rollouts (of 256 steps)",
+    )
     ap.add_argument(
         "--learn-steps", type=int, default=16_384, help="learn figure: steps (0 = skip)"
     )
@@ -103,8 +132,8 @@ def main() -> None:
         f"stable-baselines3 {stable_baselines3.__version__}, torch {torch.__version__}, "
         f"agent {args.agent}"
     )
-    if args.learn_steps:  # torch's first-call costs outside the timing
-        learn_rate(args.agent, "dummy", 2, 512)
+    # torch's first-call costs outside the timing
+    learn_rate(args.agent, "dummy", 2, 512)
     results: dict[str, list[float]] = {}
     for r in range(args.rounds):
         line = []
@@ -117,6 +146,11 @@ def main() -> None:
                     env_rate(args.agent, vec, n, args.steps)
                 )
                 line.append(f"{k} {results[k][-1]:,.0f}")
+            for vec in vecs:
+                k = f"collect n={n} {vec}"
+                rate = collect_rate(args.agent, vec, n, args.rollouts)
+                results.setdefault(k, []).append(rate)
+                line.append(f"{k} {rate:,.0f}")
             if args.learn_steps:
                 for vec in vecs:
                     k = f"learn n={n} {vec}"
