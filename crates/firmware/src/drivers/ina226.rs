@@ -580,17 +580,10 @@ impl<I2C: I2c> Ina226<I2C> {
     /// # Errors
     /// [`Error::I2c`].
     pub fn read_register(&mut self, pointer: u8) -> Result<u16, Error<I2C::Error>> {
-        let mut buf = [0u8; 2];
-        self.i2c
-            .write_read(self.address, &[pointer], &mut buf)
-            .map_err(Error::I2c)?;
-        Ok(u16::from_be_bytes(buf))
+        super::register16::read(&mut self.i2c, self.address, pointer).map_err(Error::I2c)
     }
 
     fn write_register(&mut self, pointer: u8, value: u16) -> Result<(), Error<I2C::Error>> {
-        let [hi, lo] = value.to_be_bytes();
-        self.i2c
-            .write(self.address, &[pointer, hi, lo])
-            .map_err(Error::I2c)
+        super::register16::write(&mut self.i2c, self.address, pointer, value).map_err(Error::I2c)
     }
 }

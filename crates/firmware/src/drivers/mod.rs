@@ -37,6 +37,35 @@ pub use lis3mdl::Lis3mdl;
 pub use pca9685::{Pca9685, Pca9685Channel};
 pub use stepper::{Stepper, StepperAxis, TrapezoidalProfile};
 
+/// The 16-bit big-endian register access the TI I²C parts share (INA226, INA219, ADS1115): a
+/// read writes the pointer and reads MSB, LSB in one write-read; a write is
+/// `[pointer, MSB, LSB]`.
+mod register16 {
+    use embedded_hal::i2c::I2c;
+
+    /// Register `pointer` of the part at 7-bit `address`.
+    pub(super) fn read<I2C: I2c>(
+        i2c: &mut I2C,
+        address: u8,
+        pointer: u8,
+    ) -> Result<u16, I2C::Error> {
+        let mut buf = [0u8; 2];
+        i2c.write_read(address, &[pointer], &mut buf)?;
+        Ok(u16::from_be_bytes(buf))
+    }
+
+    /// Writes `value` to register `pointer` of the part at 7-bit `address`.
+    pub(super) fn write<I2C: I2c>(
+        i2c: &mut I2C,
+        address: u8,
+        pointer: u8,
+        value: u16,
+    ) -> Result<(), I2C::Error> {
+        let [hi, lo] = value.to_be_bytes();
+        i2c.write(address, &[pointer, hi, lo])
+    }
+}
+
 /// A signed direction of motion or drive (stepper travel, H-bridge polarity).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Direction {
