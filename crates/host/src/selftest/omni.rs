@@ -5,10 +5,7 @@
 use std::time::Duration;
 
 use protocol::device::{Fault, MonitorFaultKind, OmniFrame, SensorFaultKind};
-use protocol::{
-    COIL_COUNT, Config, DeviceConfig, HostMessage, MAGNETOMETER_COUNT, MagDataRate, MagRange,
-    OmniConfig,
-};
+use protocol::{COIL_COUNT, Config, HostMessage, MAGNETOMETER_COUNT, MagDataRate};
 
 use board::{Link, LinkError};
 
@@ -85,16 +82,11 @@ pub fn run<L: Link>(probe: &mut Probe<L>) -> Result<Vec<Check>, LinkError> {
 /// ±16 G and the 155 Hz ultra-high-performance mode (the quietest), a 50 ms watchdog, the
 /// test's current limit.
 fn test_config() -> Config {
-    Config {
-        watchdog_timeout_us: 50_000,
-        status_period_ms: 0,
-        device: DeviceConfig::Omni(OmniConfig {
-            mag_range: MagRange::Gauss16,
-            mag_data_rate: MagDataRate::Fast155,
-            current_limit: TEST_CURRENT_LIMIT,
-            max_coil_temperature: 60.0,
-        }),
+    board::omni::OmniSettings {
+        mag_data_rate: MagDataRate::Fast155,
+        ..board::omni::OmniSettings::live(f64::from(TEST_CURRENT_LIMIT))
     }
+    .config()
 }
 
 fn configuration_check(heard: &Heard) -> Check {
